@@ -39,13 +39,18 @@ Engines, same code::
     python -m benchmarks.study ... --workers 2
     # this machine, a dask.distributed LocalCluster of N single-thread worker processes
     python -m benchmarks.study ... --dask-local 2
-    # several machines: a dask scheduler and workers (pip install "wakecontrol[cluster]"
-    # and this repository on every node), then the scheduler's address
-    dask scheduler                                  # on the head node, port 8786
-    dask worker tcp://HEAD:8786 --nworkers 2 --nthreads 1   # on each compute node
+    # several machines: this repository at the same path REPO on every node and
+    # pip install -e "REPO[cluster]"; a dask scheduler and workers that can import
+    # benchmarks and fem (benchmarks/ is not installed: PYTHONPATH=REPO), then the
+    # scheduler's address
+    PYTHONPATH=REPO dask scheduler                      # head node, port 8786
+    PYTHONPATH=REPO dask worker tcp://HEAD:8786 --nworkers 2 --nthreads 1  # each node
     python -m benchmarks.study ... --scheduler tcp://HEAD:8786
 
 (``dask-scheduler`` / ``dask-worker`` are the older spellings of the two commands.)
+The scheduler needs the import path too: it unpickles the tasks (without it every task
+fails with dask's "Error during deserialization of the task graph").  Tested on this
+machine with a scheduler and a worker process started by hand.
 One study run per table at a time: two runs writing the same table would lose rows.
 """
 
@@ -68,6 +73,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from threadpoolctl import threadpool_limits
+
+import fem
 
 logger = logging.getLogger("benchmarks.study")
 
@@ -110,6 +117,8 @@ class Task:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 0:
                 raise ValueError(f"{name} must be a non-negative integer, got {value!r}")
+        if self.level not in fem.LEVELS:
+            raise ValueError(f"unknown mesh level {self.level}: choose one of {fem.LEVELS}")
         Re = self.Re
         if (
             isinstance(Re, bool)
@@ -152,8 +161,6 @@ class StudyResult:
 
 
 def _steady(task):
-    import fem
-
     params = fem.FlowParameters.from_reynolds(task.Re, reference="peak")
     model = fem.cylinder_wake(task.level, params)
     states = fem.steady_states(model, picard_steps=max(10, task.l), cache=False)
@@ -168,8 +175,7 @@ def _steady(task):
 
 
 def _table1(task):
-    import fem
-    from benchmarks import table1
+    from benchmarks import table1  # imports lowrank, which the steady kind does not need
 
     params = fem.FlowParameters.from_reynolds(task.Re, reference="peak")
     model = fem.cylinder_wake(task.level, params)
@@ -222,8 +228,6 @@ def run_task(task, cache=None):
         (host:pid), ``cache`` (the cache directory it used) and ``finished`` (Unix
         time).
     """
-    import fem  # once per worker, outside the task's seconds
-
     with _cache_environment(cache):
         start = time.perf_counter()
         try:
@@ -457,4 +461,8 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    main()
+    # Run main of the module imported by name, so tasks pickle as references to
+    # benchmarks.study.run_task (importable on the workers), not by value from __main__.
+    from benchmarks.study import main as _main
+
+    _main()

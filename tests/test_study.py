@@ -49,6 +49,8 @@ def test_task_validation():
     assert Task("steady", 0, 3, 100).key == "steady/level=0/l=3/Re=100"
     with pytest.raises(ValueError, match="kind"):
         Task("unsteady", 0, 3, 100)
+    with pytest.raises(ValueError, match="mesh level"):
+        Task("steady", 99, 3, 100)
     with pytest.raises(ValueError, match="l must be"):
         Task("steady", 0, -1, 100)
     with pytest.raises(ValueError, match="Re must be"):
