@@ -1,0 +1,362 @@
+"""Scaling study: the cost of every pipeline stage against the mesh level.
+
+``python -m benchmarks.scaling --levels 0 1 2 3 --out results/scaling.json`` runs, per
+mesh level and in a fresh child process (so that peak memory is per level and a crash
+loses one level only), the stages
+
+- ``mesh``: gmsh meshing (the on-disk mesh cache is bypassed),
+- ``assembly``: the Taylor-Hood matrices, B and C,
+- ``steady``: Stokes, ``--picard`` Picard steps and Newton (no steady-state cache),
+- ``lqg``: the LQG Riccati pair (control and filter, RADI) about the Picard iterate
+  ``v_l`` (``--ell``),
+- ``hinf``: the normalized H-inf pair at ``gamma = --gamma-factor * gamma_MG``,
+- ``gamma`` (only with ``--gamma``): the optimal gamma (root finder over H-inf pairs),
+- ``delta``: ``||Delta_l||_Hinf`` of (8) with the H-inf pair's ``Y``,
+
+and records for each the seconds, the peak resident memory during the stage (sampled
+every 20 ms from ``/proc/self/status``), the sparse factorizations and iterations, and
+for the Riccati solves the ranks and relative residuals (RADI's residual factor).  The
+JSON gets one record per level as soon as the level is done; a rerun keeps the levels
+already in the file (``--force`` recomputes them), so a long study can be extended and
+survives a crash.  A log-log PNG shows every stage's seconds against the number of
+unknowns with the least-squares exponent of each stage.
+
+Before a level starts, the memory of its Riccati stages is estimated from the number of
+unknowns (see `estimate_memory_gb`): the sparse direct solves (PARDISO, a few cached
+complex factorizations) are used while the estimate fits ``--memory-gb``, the
+preconditioned Krylov solves (`lowrank.linsolve`, FGMRES with a PCD Schur complement)
+beyond, and a level for which neither fits is skipped with a message.  ``--backend``
+forces one.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import multiprocessing as mp
+import resource
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+import fem
+from fem.mesh import cylinder_mesh
+from lowrank.hinf import hinf_norm
+from lowrank.robust import coprime_perturbation, optimal_gamma, riccati_pair
+
+logger = logging.getLogger("benchmarks.scaling")
+
+STAGES = ("mesh", "assembly", "steady", "lqg", "hinf", "gamma", "delta")
+
+# Measured with PARDISO on this model (complex bordered matrix, one factorization):
+# 19 MB at n_v = 4,966, 87 MB at 19,452, 187 MB at 38,442 (exponent 1.12).
+_FACTOR_MB = (19.0, 4966, 1.12)
+# Riccati factors seen so far have rank <= ~1,200 (control) at levels 0-2.
+_RANK = 1200
+
+
+def estimate_memory_gb(n_v, backend, *, cache_size=2):
+    """Estimated peak memory of the Riccati stages of a level, in GB.
+
+    Direct: ``cache_size + 1`` live factorizations, extrapolated from the measured sizes,
+    plus the Riccati factors: two pairs (a control factor of rank about ``_RANK``, a
+    filter factor of a fifth of it) and one copy while a factor is concatenated.
+    Krylov: the factors and the Krylov workspace.
+    """
+    factors = 3 * _RANK * float(n_v) * 8 / 2**30
+    if backend == "krylov":
+        return factors * 1.5 + 0.5
+    mb, n0, exponent = _FACTOR_MB
+    return (cache_size + 1) * mb * (n_v / n0) ** exponent / 1024 + factors + 0.5
+
+
+def choose_backend(n_v, memory_gb, forced=None):
+    """Return ``("pardiso" | "krylov", estimate)``, or ``(None, estimate)`` if nothing fits."""
+    if forced is not None:
+        return forced, estimate_memory_gb(n_v, "krylov" if forced == "krylov" else "direct")
+    for backend in ("direct", "krylov"):
+        estimate = estimate_memory_gb(n_v, backend)
+        if estimate <= memory_gb:
+            return (None if backend == "direct" else "krylov"), estimate
+    return False, estimate
+
+
+class PeakMemory:
+    """Context manager: the peak resident set (MB) of this process while it is open."""
+
+    def __init__(self, interval=0.02):
+        self.interval = interval
+        self.peak_mb = 0.0
+
+    @staticmethod
+    def rss_mb():
+        """Current resident set in MB (the peak so far where /proc is missing)."""
+        try:
+            with open("/proc/self/status") as status:
+                for line in status:
+                    if line.startswith("VmRSS:"):
+                        return int(line.split()[1]) / 1024
+        except OSError:
+            pass
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+    def _sample(self):
+        while not self._stop.wait(self.interval):
+            self.peak_mb = max(self.peak_mb, self.rss_mb())
+
+    def __enter__(self):
+        self.peak_mb = self.rss_mb()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._sample, daemon=True)
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._thread.join()
+        self.peak_mb = max(self.peak_mb, self.rss_mb())
+
+
+def _riccati_record(pair):
+    control, filt = pair.control, pair.filter
+    return {
+        "iterations": control.iterations + filt.iterations,
+        "factorizations": control.factorizations + filt.factorizations,
+        "rank": [int(control.Z.shape[1]), int(filt.Z.shape[1])],
+        "rel_residual": [control.rel_residual, filt.rel_residual],
+        "riccati_seconds": [control.seconds, filt.seconds],
+    }
+
+
+def run_level(level, *, ell, picard, gamma_factor, with_gamma, backend, tol, maxiter):
+    """Run every stage on one level; return its record (see the module docstring)."""
+    record = {"level": level, "backend": backend or "pardiso", "stages": {}}
+
+    def stage(name, work):
+        logger.info("level %d: %s ...", level, name)
+        start = time.perf_counter()
+        with PeakMemory() as memory:
+            value, info = work()
+        info = {"seconds": time.perf_counter() - start, "peak_mem_mb": memory.peak_mb, **info}
+        record["stages"][name] = info
+        logger.info(
+            "level %d: %s done in %.1f s, peak %.0f MB",
+            level,
+            name,
+            info["seconds"],
+            memory.peak_mb,
+        )
+        return value
+
+    stage("mesh", lambda: (cylinder_mesh(level, cache=False), {}))
+    model = stage("assembly", lambda: (fem.cylinder_wake(level, cache=False), {}))
+    record["stages"]["assembly"]["seconds"] = model.timings["assembly"]
+    record.update(n_v=model.n_v, n_p=model.n_p)
+    states = stage(
+        "steady",
+        lambda: (fem.steady_states(model, picard_steps=max(picard, ell), cache=False), {}),
+    )
+    record["rel_err"] = float(states.rel_err[ell])
+    options = {} if backend is None else {"backend": backend}
+    pencil = model.linearize(states.picard(ell)).pencil(cache_size=2, **options)
+    exact = model.linearize(states.v_inf).pencil(cache_size=2, **options)
+    system = model.linearize(states.v_inf)
+    B, C = system.B, system.C
+
+    def solve_pair(gamma):
+        pair = riccati_pair(pencil, B, C, gamma=gamma, tol=tol, maxiter=maxiter)
+        return pair, _riccati_record(pair)
+
+    lqg = stage("lqg", lambda: solve_pair(np.inf))
+    gamma_mg = float(np.sqrt(1.0 + lqg.rho))
+    record["gamma_mg"] = gamma_mg
+    pair = stage("hinf", lambda: solve_pair(gamma_factor * gamma_mg))
+    if with_gamma:
+
+        def search():
+            result = optimal_gamma(pencil, B, C, tol=tol, pairs={np.inf: lqg}, maxiter=maxiter)
+            return result, {"pairs": len(result.evaluations), "gamma": result.gamma}
+
+        pair = stage("gamma", search).pair
+
+    def delta():
+        result = hinf_norm(coprime_perturbation(pencil, exact, B, C, pair), rtol=1e-6)
+        return result, {
+            "norm": result.norm,
+            "factorizations": result.factorizations,
+            "gamma": pair.gamma,
+        }
+
+    stage("delta", delta)
+    return record
+
+
+def _child(queue, level, kwargs):
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", datefmt="%H:%M:%S")
+    for name in ("skfem", "lowrank", "fem"):
+        logging.getLogger(name).setLevel(logging.WARNING)
+    try:
+        queue.put(("ok", run_level(level, **kwargs)))
+    except Exception as err:  # reported in the JSON, the study goes on
+        queue.put(("error", f"{type(err).__name__}: {err}"))
+
+
+def fit_exponents(records):
+    """Least-squares exponent ``e`` of ``seconds ~ n^e`` per stage (n = n_v + n_p)."""
+    exponents = {}
+    for name in STAGES:
+        points = [
+            (r["n_v"] + r["n_p"], r["stages"][name]["seconds"])
+            for r in records
+            if name in r.get("stages", {}) and r["stages"][name]["seconds"] > 0
+        ]
+        if len(points) >= 2:
+            n, t = np.log(np.array(points)).T
+            exponents[name] = float(np.polyfit(n, t, 1)[0])
+    return exponents
+
+
+def plot(records, exponents, path):
+    """Write the log-log PNG of seconds per stage against the number of unknowns."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 5))
+    for name in STAGES:
+        points = sorted(
+            (r["n_v"] + r["n_p"], r["stages"][name]["seconds"])
+            for r in records
+            if name in r.get("stages", {})
+        )
+        if points:
+            n, t = zip(*points, strict=True)
+            label = f"{name} (n^{exponents[name]:.2f})" if name in exponents else name
+            ax.loglog(n, t, "o-", label=label)
+    ax.set_xlabel("unknowns n_v + n_p")
+    ax.set_ylabel("seconds")
+    ax.set_title("Cylinder wake pipeline: cost per stage")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--levels", type=int, nargs="+", default=[0, 1, 2, 3])
+    parser.add_argument("--out", type=Path, default=Path("results/scaling.json"))
+    parser.add_argument("--png", type=Path, default=None, help="default: --out with .png")
+    parser.add_argument("--ell", type=int, default=8, help="Picard iterate linearized about")
+    parser.add_argument("--picard", type=int, default=10, help="Picard steps before Newton")
+    parser.add_argument("--gamma-factor", type=float, default=1.05)
+    parser.add_argument("--gamma", action="store_true", help="also search the optimal gamma")
+    parser.add_argument("--backend", choices=["pardiso", "superlu", "krylov"], default=None)
+    parser.add_argument("--memory-gb", type=float, default=20.0)
+    parser.add_argument("--tol", type=float, default=1e-10, help="Riccati relative residual")
+    parser.add_argument("--maxiter", type=int, default=600, help="RADI steps per equation")
+    parser.add_argument("--force", action="store_true", help="recompute levels in --out")
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", datefmt="%H:%M:%S")
+    if args.gamma_factor <= 1:
+        parser.error("--gamma-factor must be larger than 1")
+    bad = [level for level in args.levels if level not in fem.LEVELS]
+    if bad:
+        parser.error(f"levels {bad} are not mesh levels {fem.LEVELS}")
+
+    data = json.loads(args.out.read_text()) if args.out.exists() else {"levels": []}
+    done = {r["level"]: r for r in data["levels"] if "stages" in r and not args.force}
+    kwargs = {
+        "ell": args.ell,
+        "picard": args.picard,
+        "gamma_factor": args.gamma_factor,
+        "with_gamma": args.gamma,
+        "tol": args.tol,
+        "maxiter": args.maxiter,
+    }
+    context = mp.get_context("fork")
+    for level in args.levels:
+        if level in done:
+            logger.info("level %d: in %s already (--force recomputes)", level, args.out)
+            continue
+        n_v = _velocities(level)
+        backend, estimate = choose_backend(n_v, args.memory_gb, args.backend)
+        if backend is False:
+            logger.warning(
+                "level %d skipped: about %.1f GB estimated for n_v = %d, above --memory-gb %.1f",
+                level,
+                estimate,
+                n_v,
+                args.memory_gb,
+            )
+            done[level] = {"level": level, "skipped": f"estimated {estimate:.1f} GB"}
+            continue
+        logger.info(
+            "level %d: n_v = %d, %s solves, about %.1f GB estimated",
+            level,
+            n_v,
+            backend or "direct (pardiso)",
+            estimate,
+        )
+        queue = context.Queue()
+        child = context.Process(target=_child, args=(queue, level, {**kwargs, "backend": backend}))
+        child.start()
+        status, value = queue.get()
+        child.join()
+        peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+        if status == "ok":
+            value.update(estimated_gb=estimate, child_peak_mb_upper=peak)
+            done[level] = value
+        else:
+            logger.error("level %d failed: %s", level, value)
+            done[level] = {"level": level, "error": value}
+        records = [done[k] for k in sorted(done)]
+        measured = [r for r in records if "stages" in r]
+        result = {"levels": records, "exponents": fit_exponents(measured), "options": kwargs}
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps(result, indent=1))
+        if measured:
+            plot(measured, result["exponents"], args.png or args.out.with_suffix(".png"))
+
+    records = [done[k] for k in sorted(done)]
+    measured = [r for r in records if "stages" in r]
+    exponents = fit_exponents(measured)
+    print(table(measured, exponents))
+
+
+def _velocities(level):
+    """Velocity unknowns of a level from its (cached) mesh, Dirichlet ones included."""
+    mesh = cylinder_mesh(level)
+    return 2 * (mesh.nvertices + mesh.nfacets)
+
+
+def table(records, exponents):
+    """Markdown table: seconds (and peak MB) per level and stage, exponents last."""
+    names = [s for s in STAGES if any(s in r["stages"] for r in records)]
+    lines = [
+        "| level | n_v | backend | " + " | ".join(names) + " |",
+        "|---" * (3 + len(names)) + "|",
+    ]
+    for r in records:
+        cells = [
+            f"{r['stages'][s]['seconds']:.1f} s / {r['stages'][s]['peak_mem_mb']:.0f} MB"
+            if s in r["stages"]
+            else ""
+            for s in names
+        ]
+        lines.append(f"| {r['level']} | {r['n_v']} | {r['backend']} | " + " | ".join(cells) + " |")
+    lines.append(
+        "| exponent | | | "
+        + " | ".join(f"{exponents.get(s, float('nan')):.2f}" for s in names)
+        + " |"
+    )
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,69 @@
+"""benchmarks.scaling: backend choice, memory sampling, exponents, and a level-0 run."""
+
+import json
+
+import numpy as np
+import pytest
+
+from benchmarks import scaling
+
+
+def test_backend_follows_the_memory_estimate():
+    small, large = 5_000, 5_000_000
+    assert scaling.choose_backend(small, 20.0)[0] is None  # direct fits
+    direct = scaling.estimate_memory_gb(large, "direct")
+    krylov = scaling.estimate_memory_gb(large, "krylov")
+    assert krylov < direct
+    assert scaling.choose_backend(large, (krylov + direct) / 2)[0] == "krylov"
+    backend, estimate = scaling.choose_backend(large, krylov / 2)
+    assert backend is False and estimate == pytest.approx(krylov)
+    assert scaling.choose_backend(large, 1.0, forced="pardiso")[0] == "pardiso"
+
+
+def test_peak_memory_sees_a_temporary_allocation():
+    with scaling.PeakMemory(interval=0.005) as memory:
+        before = scaling.PeakMemory.rss_mb()
+        block = np.ones(40 * 2**20 // 8)  # 40 MB, touched
+        block += 1.0
+        during = scaling.PeakMemory.rss_mb()
+        del block
+    assert during - before > 30
+    assert memory.peak_mb >= during
+
+
+def _record(level, n, seconds):
+    return {
+        "level": level,
+        "n_v": n,
+        "n_p": 0,
+        "backend": "pardiso",
+        "stages": {name: {"seconds": t, "peak_mem_mb": 1.0} for name, t in seconds.items()},
+    }
+
+
+def test_exponents_are_fitted_per_stage():
+    n = np.array([1e3, 2e3, 4e3, 8e3])
+    records = [
+        _record(k, int(nk), {"mesh": 1e-3 * nk, "lqg": 1e-6 * nk**1.5}) for k, nk in enumerate(n)
+    ]
+    exponents = scaling.fit_exponents(records)
+    assert exponents["mesh"] == pytest.approx(1.0)
+    assert exponents["lqg"] == pytest.approx(1.5)
+    assert "delta" not in exponents
+    text = scaling.table(records, exponents)
+    assert "| exponent | | | 1.00 | 1.50 |" in text
+
+
+@pytest.mark.slow
+def test_level0_study_writes_json_and_png_and_a_rerun_keeps_it(tmp_path):
+    out = tmp_path / "scaling.json"
+    argv = ["--levels", "0", "--out", str(out), "--tol", "1e-8"]
+    scaling.main(argv)
+    data = json.loads(out.read_text())
+    (level,) = data["levels"]
+    assert set(level["stages"]) == {"mesh", "assembly", "steady", "lqg", "hinf", "delta"}
+    assert max(level["stages"]["lqg"]["rel_residual"]) <= 1e-8
+    assert level["stages"]["delta"]["norm"] > 0
+    assert out.with_suffix(".png").stat().st_size > 0
+    scaling.main(argv)  # the level is in the file: nothing is recomputed
+    assert json.loads(out.read_text()) == data
