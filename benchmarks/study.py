@@ -39,12 +39,11 @@ Engines, same code::
     python -m benchmarks.study ... --workers 2
     # this machine, a dask.distributed LocalCluster of N single-thread worker processes
     python -m benchmarks.study ... --dask-local 2
-    # several machines: this repository at the same path REPO on every node and
-    # pip install -e "REPO[cluster]"; a dask scheduler and workers that can import
-    # benchmarks and fem (benchmarks/ is not installed: PYTHONPATH=REPO), then the
-    # scheduler's address
-    PYTHONPATH=REPO dask scheduler                      # head node, port 8786
-    PYTHONPATH=REPO dask worker tcp://HEAD:8786 --nworkers 2 --nthreads 1  # each node
+    # several machines: pip install -e "REPO[cluster]" on every node (it installs
+    # lowrank, fem and benchmarks, which the scheduler and the workers import), a dask
+    # scheduler and workers, then the scheduler's address
+    dask scheduler                                      # head node, port 8786
+    dask worker tcp://HEAD:8786 --nworkers 2 --nthreads 1  # each node
     python -m benchmarks.study ... --scheduler tcp://HEAD:8786
 
 (``dask-scheduler`` / ``dask-worker`` are the older spellings of the two commands.)
