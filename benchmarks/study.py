@@ -47,9 +47,7 @@ Engines, same code::
     python -m benchmarks.study ... --scheduler tcp://HEAD:8786
 
 (``dask-scheduler`` / ``dask-worker`` are the older spellings of the two commands.)
-The scheduler needs the import path too: it unpickles the tasks (without it every task
-fails with dask's "Error during deserialization of the task graph").  Tested on this
-machine with a scheduler and a worker process started by hand.
+Tested on this machine with a scheduler and a worker process started by hand.
 One study run per table at a time: two runs writing the same table would lose rows.
 """
 
@@ -80,13 +78,6 @@ logger = logging.getLogger("benchmarks.study")
 KINDS = ("steady", "table1")
 #: Row entries that describe how and when a row was computed rather than its result.
 META = ("key", "status", "error", "seconds", "worker", "cache", "finished")
-#: Options of ``python -m benchmarks.table1`` (so both share cached rows).
-TABLE1_OPTIONS = {
-    "riccati_tol": 1e-10,
-    "gamma_rtol": 1e-4,
-    "hinf_rtol": 1e-6,
-    "gamma_factor": 1.05,
-}
 
 
 @dataclass(frozen=True, order=True)
@@ -178,16 +169,7 @@ def _table1(task):
 
     params = fem.FlowParameters.from_reynolds(task.Re, reference="peak")
     model = fem.cylinder_wake(task.level, params)
-    path = table1._row_path(model, task.l, TABLE1_OPTIONS)
-    if path.exists():
-        row = json.loads(path.read_text())
-    else:
-        states = model.steady_states(picard_steps=max(10, task.l))
-        row = table1.table1_row(model, states, task.l, **TABLE1_OPTIONS)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(f".{os.getpid()}.tmp")
-        tmp.write_text(json.dumps(row, indent=1))
-        tmp.replace(path)
+    row = table1.cached_row(model, task.l)  # the rows of python -m benchmarks.table1
     row = {k: v for k, v in row.items() if k != "l"}
     return {"n_v": int(model.n_v), "n_p": int(model.n_p), "nu": params.nu, **row}
 

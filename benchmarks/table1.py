@@ -26,6 +26,7 @@ import argparse
 import hashlib
 import json
 import logging
+import os
 import pickle
 import time
 from collections.abc import MutableMapping
@@ -62,8 +63,32 @@ def _cache_key(model, l, options):
     return hashlib.sha256(key.encode()).hexdigest()[:16]
 
 
+#: The options of a row (its cache key); ``--gamma-factor`` overrides the last.
+OPTIONS = {"riccati_tol": 1e-10, "gamma_rtol": 1e-4, "hinf_rtol": 1e-6, "gamma_factor": 1.05}
+
+
 def _row_path(model, l, options):
     return fem.cache_dir() / "table1" / f"row-{_cache_key(model, l, options)}.json"
+
+
+def cached_row(model, l, options=OPTIONS, *, states=None, refresh=False):
+    """Return the row of ``l`` from the disk cache, computing and storing it if missing.
+
+    ``states`` (steady states with at least ``l`` Picard iterates) are computed when
+    needed and not given; ``refresh`` recomputes a cached row.
+    """
+    path = _row_path(model, l, options)
+    if path.exists() and not refresh:
+        logger.info("l = %d: cached (%s)", l, path)
+        return json.loads(path.read_text())
+    if states is None:
+        states = model.steady_states(picard_steps=max(10, l))
+    row = table1_row(model, states, l, **options)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(f".{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(row, indent=1))
+    tmp.replace(path)  # atomic: concurrent runs never read half a row
+    return row
 
 
 class PairStore(MutableMapping):
@@ -229,25 +254,12 @@ def main(argv=None):
         if not 0 <= l <= picard_steps:
             parser.error(f"l = {l} is not a computed Picard iterate (0..{picard_steps})")
 
-    options = {
-        "riccati_tol": 1e-10,
-        "gamma_rtol": 1e-4,
-        "hinf_rtol": 1e-6,
-        "gamma_factor": args.gamma_factor,
-    }
+    options = {**OPTIONS, "gamma_factor": args.gamma_factor}
     rows = []
     for l in args.ells:
-        path = _row_path(model, l, options)
         t = time.perf_counter()
-        if path.exists() and not args.no_cache:
-            row = json.loads(path.read_text())
-            logger.info("l = %d: cached (%s)", l, path)
-        else:
-            row = table1_row(model, states, l, **options)
-            path.parent.mkdir(parents=True, exist_ok=True)
-            path.write_text(json.dumps(row, indent=1))
+        rows.append(cached_row(model, l, options, states=states, refresh=args.no_cache))
         timings[f"l={l}"] = time.perf_counter() - t
-        rows.append(row)
 
     timings["total"] = time.perf_counter() - start
     print(markdown(rows))
