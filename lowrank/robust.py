@@ -44,7 +44,9 @@ __all__ = [
     "GammaResult",
     "riccati_pair",
     "optimal_gamma",
+    "FullOrderController",
     "central_controller",
+    "full_order_central_controller",
     "mcfarlane_glover_controller",
     "coprime_factors",
     "coprime_perturbation",
@@ -102,6 +104,46 @@ class Controller:
     def n_inputs(self):
         """Number of plant inputs m the controller drives."""
         return self.C.shape[0]
+
+
+@dataclass(frozen=True)
+class FullOrderController:
+    """Descriptor controller ``E x_K' = (A - U V^T) x_K + B e``, ``u = C x_K``.
+
+    Its pencil is a rank-(m + p) `LowRankUpdate` of the plant's, so it is applied through
+    the plant's sparse solves and low-rank factors, never as an n x n dense matrix.
+
+    Attributes
+    ----------
+    pencil : LowRankUpdate
+    B : (n, p) ndarray
+        Input matrix for the output error ``e = y - y_ref``.
+    C : (m, n) ndarray
+        Output matrix producing the control ``u``.
+    """
+
+    pencil: LowRankUpdate
+    B: np.ndarray
+    C: np.ndarray
+
+    @property
+    def order(self):
+        """Number of controller states n (those of the plant)."""
+        return self.pencil.n
+
+    @property
+    def n_outputs(self):
+        """Number of plant outputs p the controller reads."""
+        return self.B.shape[1]
+
+    @property
+    def n_inputs(self):
+        """Number of plant inputs m the controller drives."""
+        return self.C.shape[0]
+
+    def transfer_function(self):
+        """The controller as a `DescriptorSystem` ``K(s) = C (sE - A_K)^{-1} B``."""
+        return DescriptorSystem(self.pencil, self.B, self.C)
 
 
 # ----------------------------------------------------------------------------------------
@@ -320,6 +362,16 @@ def _balanced_plant(pencil, B, C, pair, order, threshold):
     return Tl.T @ pencil.apply_A(Tr), Tl.T @ B, C @ Tr, S[:k]
 
 
+def _check_central(pair):
+    if np.isinf(pair.gamma):
+        raise ValueError("the central controller needs an H-inf pair (finite gamma)")
+    if pair.rho >= pair.gamma**2:
+        raise ValueError(
+            f"gamma = {pair.gamma:.6g} is below the optimum: rho(XY) = {pair.rho:.6g} >= "
+            "gamma^2, the central controller does not exist; use a larger gamma"
+        )
+
+
 def central_controller(pencil, B, C, pair, *, order=None, threshold=1e-10):
     r"""Central H-inf controller of the normalized pair, reduced by balanced truncation.
 
@@ -345,18 +397,43 @@ def central_controller(pencil, B, C, pair, *, order=None, threshold=1e-10):
     -------
     Controller
     """
-    if np.isinf(pair.gamma):
-        raise ValueError("the central controller needs an H-inf pair (finite gamma)")
-    if pair.rho >= pair.gamma**2:
-        raise ValueError(
-            f"gamma = {pair.gamma:.6g} is below the optimum: rho(XY) = {pair.rho:.6g} >= "
-            "gamma^2, the central controller does not exist; use a larger gamma"
-        )
+    _check_central(pair)
     A_r, B_r, C_r, S = _balanced_plant(pencil, B, C, pair, order, threshold)
     Z = 1.0 / (1.0 - S**2 / pair.gamma**2)
     C_K = -(B_r.T * (S * Z))
     A_K = A_r - pair.beta * S[:, None] * (C_r.T @ C_r) + B_r @ C_K
     return Controller(A_K, S[:, None] * C_r.T, C_K)
+
+
+def full_order_central_controller(pencil, B, C, pair):
+    r"""The central controller of `central_controller` without truncation, as a pencil.
+
+    In descriptor form (``X = Zc Zc^T``, ``Y = Zo Zo^T``, ``L = E Y C^T``,
+    ``K_c = E^T X B``), with :math:`Z_E = (I - \gamma^{-2} Y E^T X E)^{-1}` applied
+    by Sherman-Morrison-Woodbury on ``M = Zo^T E^T Zc``:
+
+    .. math:: E \dot x_K = (A - \beta L C - B F^T) x_K + L e, \quad u = -F^T x_K,
+              \quad F = Z_E^T K_c = K_c + \gamma^{-2} E^T Zc
+              (I - \gamma^{-2} M^T M)^{-1} M^T Zo^T K_c,
+
+    which is the formula of `central_controller` for the ODE ``x' = A E^{-1} x + B u``
+    (there ``X`` and ``E Y E^T``) written for the descriptor state.  For saddle-point
+    pencils the controller state obeys the same constraint ``J x_K = 0``.
+
+    Returns
+    -------
+    FullOrderController
+    """
+    _check_central(pair)
+    gamma2 = pair.gamma**2
+    Zc, Zo = pair.Zc, pair.Zo
+    L = pencil.apply_E(Zo @ (Zo.T @ C.T))
+    K_c = pencil.apply_E(Zc @ (Zc.T @ B), trans=True)
+    M = Zo.T @ pencil.apply_E(Zc, trans=True)
+    small = np.eye(M.shape[1]) - (M.T @ M) / gamma2
+    F = K_c + pencil.apply_E(Zc @ np.linalg.solve(small, M.T @ (Zo.T @ K_c)), trans=True) / gamma2
+    controller_pencil = LowRankUpdate(pencil, np.hstack([pair.beta * L, B]), np.hstack([C.T, F]))
+    return FullOrderController(controller_pencil, L, -F.T)
 
 
 def mcfarlane_glover_controller(pencil, B, C, lqg, gamma, *, order=None, threshold=1e-10):
@@ -449,28 +526,46 @@ def coprime_perturbation(pencil, exact_pencil, B, C, pair, *, check_stability=Tr
 # Closed loops
 
 
-def _block_pencil(pencil, A_K):
-    """The pencil ``diag(E, I), diag(A, A_K)`` (``J`` padded with zeros)."""
-    k = A_K.shape[0]
-    E = sp.block_diag([pencil.E, sp.identity(k)], format="csr")
-    A = sp.block_diag([pencil.A, sp.csr_matrix(A_K)], format="csr")
+def _block_pencil(pencil, controller):
+    """The block-diagonal pencil of plant and controller, and the controller's update.
+
+    Returns ``(parent, U_K, V_K)``: ``parent = (diag(E, E_K), diag(A, A_K0))`` with
+    ``J`` on the blocks it constrains, and the controller's own low-rank update
+    ``A_K = A_K0 - U_K V_K^T`` (empty for a dense controller: ``E_K = I``, ``A_K0 = A_K``).
+    """
+    if not isinstance(pencil, SaddlePointPencil | SparsePencil):
+        raise TypeError(
+            "closed loops are built on SparsePencil or SaddlePointPencil, got "
+            f"{type(pencil).__name__}"
+        )
+    k = controller.order
+    if isinstance(controller, FullOrderController):
+        base = controller.pencil.parent
+        if base is not pencil:
+            raise ValueError("a full-order controller must be built on the plant's pencil")
+        E_K, A_K, J_K = pencil.E, pencil.A, getattr(pencil, "J", None)
+        U_K, V_K = controller.pencil.U, controller.pencil.V
+    else:
+        E_K, A_K, J_K = sp.identity(k), sp.csr_matrix(controller.A), None
+        U_K = V_K = np.zeros((k, 0))
+    E = sp.block_diag([pencil.E, E_K], format="csr")
+    A = sp.block_diag([pencil.A, A_K], format="csr")
     if isinstance(pencil, SaddlePointPencil):
-        J = sp.hstack([pencil.J, sp.csr_matrix((pencil.n_p, k))], format="csr")
-        return SaddlePointPencil(E, A, J)
-    if isinstance(pencil, SparsePencil):
-        return SparsePencil(E, A)
-    raise TypeError(
-        f"closed loops are built on SparsePencil or SaddlePointPencil, got {type(pencil).__name__}"
-    )
+        J_K = sp.csr_matrix((0, k)) if J_K is None else J_K
+        J = sp.block_diag([pencil.J, J_K], format="csr")
+        return SaddlePointPencil(E, A, J), U_K, V_K
+    return SparsePencil(E, A), U_K, V_K
 
 
 def closed_loop_pencil(pencil, B, C, controller):
     r"""The pencil of the plant in positive feedback with ``controller``.
 
-    .. math:: \begin{bmatrix} E & \\ & I \end{bmatrix} \dot z =
+    .. math:: \begin{bmatrix} E & \\ & E_K \end{bmatrix} \dot z =
               \begin{bmatrix} A & B C_K \\ B_K C & A_K \end{bmatrix} z,
 
-    written as a rank-(m + p) `LowRankUpdate` of the block-diagonal pencil.
+    written as a low-rank `LowRankUpdate` of the block-diagonal pencil: rank m + p for
+    a dense `Controller` (``E_K = I``), plus the controller's own update for a
+    `FullOrderController` (whose states obey ``J x_K = 0`` for saddle-point plants).
 
     Returns
     -------
@@ -483,11 +578,14 @@ def closed_loop_pencil(pencil, B, C, controller):
             f"controller reads {controller.n_outputs} outputs and drives "
             f"{controller.n_inputs} inputs; the plant has p = {p}, m = {m}"
         )
-    U = np.zeros((n + k, m + p))
-    V = np.zeros((n + k, m + p))
+    parent, U_K, V_K = _block_pencil(pencil, controller)
+    r = U_K.shape[1]
+    U = np.zeros((n + k, m + p + r))
+    V = np.zeros((n + k, m + p + r))
     U[:n, :m], V[n:, :m] = B, -controller.C.T
-    U[n:, m:], V[:n, m:] = controller.B, -C.T
-    return LowRankUpdate(_block_pencil(pencil, controller.A), U, V)
+    U[n:, m : m + p], V[:n, m : m + p] = controller.B, -C.T
+    U[n:, m + p :], V[n:, m + p :] = U_K, V_K
+    return LowRankUpdate(parent, U, V)
 
 
 def closed_loop_eigenvalues(pencil, B, C, controller, *, k=6, shifts=(0.0,)):

@@ -13,6 +13,7 @@ from lowrank.robust import (
     central_controller,
     closed_loop_eigenvalues,
     coprime_perturbation,
+    full_order_central_controller,
     mcfarlane_glover_controller,
     optimal_gamma,
     riccati_pair,
@@ -102,6 +103,46 @@ def test_margins_match_dense(plant, gamma_result):
     assert 1 / margin == pytest.approx(dense, rel=1e-6)
 
 
+@pytest.fixture(scope="module")
+def descriptor_plant():
+    """The plant of `unstable_plant` written with a non-identity SPD mass matrix."""
+    A, B, C = unstable_plant()
+    rng = np.random.default_rng(11)
+    G = rng.standard_normal(A.shape)
+    E = np.eye(len(A)) + 0.1 * G @ G.T
+    return A @ E, B, C @ E, E  # x' = A x + B u, y = C x for x = E z
+
+
+def test_full_order_controller_matches_dense(descriptor_plant):
+    """Descriptor plant E z' = (A E) z + B u, y = (C E) z: the ODE x' = A x + B u for x = E z."""
+    A, B, C = unstable_plant()
+    AE, _, CE, E = descriptor_plant
+    pencil = SparsePencil(sp.csr_matrix(E), sp.csr_matrix(AE))
+    gamma = 1.2 * optimal_gamma(SparsePencil(None, sp.csr_matrix(A)), B, C, rtol=1e-8).gamma
+    pair = riccati_pair(pencil, B, CE, gamma=gamma)
+    K = full_order_central_controller(pencil, B, CE, pair)
+    assert K.order == len(A)
+    A_K, B_K, C_K = dense_central(A, B, C, gamma)
+    dense = np.sort_complex(np.linalg.eigvals(loop_matrix(A, B, C, A_K, B_K, C_K)))
+    lam = closed_loop_eigenvalues(pencil, B, CE, K, k=6).eigenvalues
+    assert lam[0].real == pytest.approx(dense.real.max(), rel=1e-6)
+    assert max(np.abs(dense - value).min() / abs(value) for value in lam) <= 1e-6
+    # the controller's transfer function is coordinate-free
+    omegas = np.array([0.3, 2.0])
+    dense_K = [C_K @ np.linalg.solve(1j * w * np.eye(len(A)) - A_K, B_K) for w in omegas]
+    np.testing.assert_allclose(K.transfer_function().response(omegas), dense_K, rtol=1e-8)
+    margin, _ = robustness_margin(pencil, B, CE, K, pair, rtol=1e-8)
+    dense_margin, _ = robustness_margin(
+        SparsePencil(None, sp.csr_matrix(A)),
+        B,
+        C,
+        Controller(A_K, B_K, C_K),
+        riccati_pair(SparsePencil(None, sp.csr_matrix(A)), B, C, gamma=gamma),
+        rtol=1e-8,
+    )
+    assert margin == pytest.approx(dense_margin, rel=1e-6)
+
+
 def test_mcfarlane_glover_attains_its_margin(plant, gamma_result):
     """With respect to the normalized (LQG) coprime factors the margin is 1/gamma."""
     A, B, C, pencil = plant
@@ -144,3 +185,31 @@ def test_bad_input(plant, gamma_result):
     unstable = SparsePencil(None, sp.csr_matrix(A + 50 * np.eye(len(A))))
     with pytest.raises(ValueError, match="not stable"):
         coprime_perturbation(pencil, unstable, B, C, gamma_result.pair)
+
+
+def test_full_order_controller_on_a_saddle_point_plant():
+    """Index-2 plant against the dense central controller of its ODE on ker J."""
+    from test_residuals import reduced, saddle_problem
+
+    pencil, A, E, Theta, B, C, _ = saddle_problem(60, 12, unstable=1.5, m=2, p=3)
+    Ar, Er, Br, Cr = reduced(A, E, Theta, B, C)
+    A_ode, C_ode = Ar @ np.linalg.inv(Er), Cr @ np.linalg.inv(Er)  # x = Er z
+    ode = SparsePencil(None, sp.csr_matrix(A_ode))
+    gamma = 1.2 * optimal_gamma(ode, Br, C_ode, rtol=1e-8).gamma
+    K = full_order_central_controller(pencil, B, C, riccati_pair(pencil, B, C, gamma=gamma))
+    A_K, B_K, C_K = dense_central(A_ode, Br, C_ode, gamma)
+    dense = np.linalg.eigvals(loop_matrix(A_ode, Br, C_ode, A_K, B_K, C_K))
+    lam = closed_loop_eigenvalues(pencil, B, C, K, k=4).eigenvalues
+    assert dense.real.max() < 0
+    assert lam[0].real == pytest.approx(dense.real.max(), rel=1e-6)
+    pair = riccati_pair(pencil, B, C, gamma=gamma)
+    margin, _ = robustness_margin(pencil, B, C, K, pair, rtol=1e-8)
+    dense_margin, _ = robustness_margin(
+        ode,
+        Br,
+        C_ode,
+        Controller(A_K, B_K, C_K),
+        riccati_pair(ode, Br, C_ode, gamma=gamma),
+        rtol=1e-8,
+    )
+    assert margin == pytest.approx(dense_margin, rel=1e-6)
