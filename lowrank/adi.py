@@ -27,7 +27,7 @@ import numpy as np
 
 from .residuals import gram_norm
 from .results import LyapunovResult, not_converged
-from .shifts import check_shifts, projection_shifts
+from .shifts import check_shifts, projection_shifts, solve_nearby
 
 __all__ = ["lradi"]
 
@@ -160,7 +160,7 @@ def _lradi(
         shift = queue[position]
         position += 1
         t = time.perf_counter()
-        V = pencil.solve_shifted(shift, W, trans)
+        shift, V = solve_nearby(pencil, shift, W, trans)
         solve_seconds += time.perf_counter() - t
         a = shift.real
         if shift.imag == 0:

@@ -42,7 +42,8 @@ class EigenResult:
     eigenvectors : (n, k) complex ndarray or None
     residuals : (k,) ndarray
         ``||Pi^T (A v - lambda E v)||_2 / (||A v||_2 + |lambda| ||E v||_2)`` for unit
-        ``v`` (the projection removes the pressure term of saddle-point pencils).
+        ``v`` (the projection removes the pressure term of saddle-point pencils;
+        ``A^T, E^T`` for the transposed pencil).
     shifts : tuple of complex
         The shifts used.
     """
@@ -53,12 +54,12 @@ class EigenResult:
     shifts: tuple
 
 
-def _operator(pencil, sigma):
+def _operator(pencil, sigma, trans):
     dtype = complex if complex(sigma).imag != 0 else float
 
     def matvec(x):
         x = np.asarray(x).reshape(-1)
-        return pencil.solve_shifted(-sigma, pencil.apply_E(x))
+        return pencil.solve_shifted(-sigma, pencil.apply_E(x, trans), trans)
 
     return spla.LinearOperator((pencil.n, pencil.n), matvec=matvec, dtype=dtype)
 
@@ -73,6 +74,7 @@ def rightmost_eigenvalues(
     maxiter=None,
     seed=0,
     return_eigenvectors=True,
+    trans=False,
 ):
     """Return the ``k`` rightmost of the eigenvalues nearest to the given shifts.
 
@@ -96,6 +98,9 @@ def rightmost_eigenvalues(
     seed : int, optional
         Seed of the random start vector (deterministic results).
     return_eigenvectors : bool, optional
+    trans : bool, optional
+        Use the transposed pencil ``(E^T, A^T)``: same eigenvalues, its eigenvectors are
+        the (conjugated) left eigenvectors of ``(E, A)``.
 
     Returns
     -------
@@ -115,11 +120,11 @@ def rightmost_eigenvalues(
     ncv = min(n - 1, max(2 * k + 1, 20)) if ncv is None else ncv
     rng = np.random.default_rng(seed)
     # Start inside the range of the solves (ker J for saddle-point pencils).
-    start = pencil.solve_shifted(-shifts[0], pencil.apply_E(rng.standard_normal(n)))
+    start = pencil.solve_shifted(-shifts[0], pencil.apply_E(rng.standard_normal(n), trans), trans)
     values, vectors = [], []
     for sigma in shifts:
         sigma = sigma.real if sigma.imag == 0 else sigma
-        op = _operator(pencil, sigma)
+        op = _operator(pencil, sigma, trans)
         v0 = start.real if op.dtype == float else start.astype(complex)
         with threadpool_limits(1):  # ARPACK's BLAS on loaded cores: 4x slower threaded
             mu, X = spla.eigs(op, k=k, which="LM", ncv=ncv, tol=tol, maxiter=maxiter, v0=v0)
@@ -145,7 +150,7 @@ def rightmost_eigenvalues(
             break
     lam, X = lam[keep], X[:, keep]
     X = X / np.linalg.norm(X, axis=0)
-    AX, EX = pencil.apply_A(X), pencil.apply_E(X)
+    AX, EX = pencil.apply_A(X, trans), pencil.apply_E(X, trans)
     R = pencil.project(AX - EX * lam)
     scale = np.linalg.norm(AX, axis=0) + np.abs(lam) * np.linalg.norm(EX, axis=0)
     residuals = np.linalg.norm(R, axis=0) / scale

@@ -25,7 +25,8 @@ Sec. 3); its Frobenius norm is a quartic in t, minimized exactly on (0, 1] (t <=
 the iterate a Gram factor).  At t = 1 the residual is ``W W^T - dK dK^T`` for free.
 
 The iteration needs a stabilizing initial feedback; by default it takes it from a RADI
-run to a loose tolerance (RADI needs none), or the caller passes ``K0``.
+run to a loose tolerance (RADI needs none), from the Bernoulli equation on the unstable
+eigenspace (`bernoulli_feedback`, ``K0='bernoulli'``), or the caller passes ``K0``.
 """
 
 from __future__ import annotations
@@ -37,12 +38,13 @@ import numpy as np
 import scipy.linalg as sla
 
 from .adi import _check_factor, _lradi
+from .eigs import rightmost_eigenvalues
 from .pencils import LowRankUpdate
 from .radi import radi, riccati_factors
 from .results import ConvergenceError, RiccatiResult, not_converged
 from .shifts import check_shifts, penzl_shifts, ritz_values
 
-__all__ = ["newton_adi"]
+__all__ = ["newton_adi", "bernoulli_feedback"]
 
 logger = logging.getLogger(__name__)
 
@@ -98,6 +100,77 @@ def _compress(Z, rtol=1e-12):
     return Q @ (U[:, keep] * s[keep])
 
 
+def bernoulli_feedback(pencil, B, C, *, beta=1.0, trans=False, k=6, shifts=(0.0,)):
+    r"""A stabilizing feedback from the Bernoulli equation on the unstable eigenspace.
+
+    In the common form (closed loop ``calA - K G^T``, see :mod:`lowrank.radi`): with the
+    unstable eigenvalues ``Lambda`` (``Re > 0``) of ``(calA, calE)`` and their
+    eigenvectors ``V`` (``calA V = calE V Lambda``, in ``ker J``) and ``c = G^T V``, the
+    stabilizing solution of the small Bernoulli equation is ``Q = Y^{-1} c^H`` with
+    :math:`\Lambda^H Y + Y \Lambda = c^H c` (a Lyapunov equation), and ``K = calE V Q``
+    maps ``Lambda`` to ``-conj(Lambda)``: ``(calA - K G^T) V = calE V (Lambda - Q c)`` and
+    ``Lambda - Q c = -Y^{-1} Lambda^H Y``.  Every other eigenvalue stays where it is
+    (its left eigenvector annihilates ``calE V``).  Source: the Bernoulli stabilization
+    of Baensch, Benner, Saak, Weichelt, "Riccati-based boundary feedback stabilization
+    of incompressible Navier-Stokes flows", SIAM J. Sci. Comput. 37 (2015), written for
+    eigenvectors from `lowrank.eigs.rightmost_eigenvalues`.
+
+    Parameters
+    ----------
+    pencil : Pencil
+    B : (n, m) ndarray
+    C : (p, n) ndarray
+    beta : float
+    trans : bool
+        Control (closed loop ``A - beta B K^T``) or filter (``A - beta K C``).
+    k : int
+        Eigenvalues computed per shift: more than the unstable ones.
+    shifts : sequence of complex
+        Where to look for the unstable eigenvalues (see `rightmost_eigenvalues`); put
+        one next to every unstable (pair of) eigenvalue(s).
+
+    Returns
+    -------
+    (n, m) or (n, p) ndarray
+        ``K0`` in the units of `newton_adi` (zero if no eigenvalue found is unstable).
+
+    Raises
+    ------
+    np.linalg.LinAlgError
+        If ``k`` eigenvalues per shift were all unstable (some may be missing: raise
+        ``k``), or an unstable mode is not controllable (observable) through ``G``.
+    """
+    _, G, beta = riccati_factors(pencil, B, C, beta, trans)
+    found = rightmost_eigenvalues(pencil, k=k, shifts=shifts, trans=trans)
+    unstable = found.eigenvalues.real > 0
+    if unstable.all():
+        raise np.linalg.LinAlgError(
+            f"all {unstable.size} eigenvalues found are unstable: raise k to be sure no "
+            "unstable one is missing"
+        )
+    if not unstable.any():
+        return np.zeros((pencil.n, G.shape[1]))
+    lam, V = found.eigenvalues[unstable], found.eigenvectors[:, unstable]
+    # complete conjugate pairs (the search may return one member)
+    pairs = np.abs(lam.imag) > 1e-10 * np.abs(lam)
+    missing = [i for i in np.flatnonzero(pairs) if np.abs(lam - lam[i].conj()).min() > 1e-8]
+    lam = np.concatenate([lam, lam[missing].conj()])
+    V = np.hstack([V, V[:, missing].conj()])
+    c = G.T @ V
+    Y = sla.solve_continuous_lyapunov(np.diag(lam).conj().T, c.conj().T @ c)
+    try:
+        Q = np.linalg.solve(Y, c.conj().T)
+    except np.linalg.LinAlgError as err:
+        raise np.linalg.LinAlgError(
+            f"an unstable mode among {lam} cannot be moved through G: {err}"
+        ) from err
+    K = pencil.apply_E(V @ Q, trans)
+    if np.abs(K.imag).max() > 1e-8 * np.abs(K).max():
+        raise np.linalg.LinAlgError("the Bernoulli feedback is not real: a pair is incomplete")
+    logger.info("Bernoulli feedback: %d unstable eigenvalues %s", lam.size, lam)
+    return K.real / np.sqrt(beta)
+
+
 def newton_adi(
     pencil,
     B,
@@ -139,10 +212,13 @@ def newton_adi(
         Relative Frobenius residual (w.r.t. the projected constant term) to reach.
     maxiter : int
         Maximal number of Newton steps.
-    K0 : (n, m) or (n, p) ndarray, optional
+    K0 : (n, m) or (n, p) ndarray or 'bernoulli', optional
         Stabilizing initial feedback in the units of the result's ``K`` (closed loop
-        ``A - beta B K0^T`` or ``A - beta K0 C``).  Default: the feedback of a RADI run to
-        relative residual ``init_tol``, whose iterate also starts the line search.
+        ``A - beta B K0^T`` or ``A - beta K0 C``); ``'bernoulli'`` computes it by
+        `bernoulli_feedback` with its default search (eigenvalues near 0; call it
+        yourself with ``shifts`` for oscillatory unstable modes).  Default: the feedback
+        of a RADI run to relative residual ``init_tol``, whose iterate also starts the
+        line search.
     init_tol : float
         Tolerance of that RADI run; tightened by 1e-2 (and RADI rerun) if the first
         inner ADI diverges, i.e. the feedback did not stabilize yet.
@@ -188,6 +264,10 @@ def newton_adi(
     Z = np.zeros((n, 0))
     t0 = time.perf_counter()
     from_radi = K0 is None
+    if isinstance(K0, str):
+        if K0 != "bernoulli":
+            raise ValueError(f"K0 must be an array, None or 'bernoulli', got {K0!r}")
+        K0 = bernoulli_feedback(pencil, B, C, beta=beta, trans=trans)
     if from_radi:
         init = radi(pencil, B, C, beta=beta, trans=trans, tol=init_tol)
         K, Z, Rk = _from_radi(init, beta)

@@ -37,7 +37,7 @@ import scipy.linalg as sla
 from .adi import _check_factor
 from .residuals import gram_norm
 from .results import RiccatiResult, not_converged
-from .shifts import check_shifts, hamiltonian_shift, projection_shifts
+from .shifts import check_shifts, hamiltonian_shift, projection_shifts, solve_nearby
 
 __all__ = ["radi", "check_beta"]
 
@@ -247,25 +247,15 @@ def radi(
 def _solve(pencil, shift, R, K, G, trans, *, first):
     """``V = sqrt(-2 Re s) (calA - K G^T + s calE)^{-1} R`` by SMW on solves with [R, K].
 
-    A shift that lands on an eigenvalue of the open-loop pencil (the mirror of an
-    unstable eigenvalue is a natural RADI shift) makes the solve singular; it is then
-    moved 5% further left, at most three times.
+    Returns the shift actually used (see `lowrank.shifts.solve_nearby`) and ``V``.
     """
-    for attempt in range(4):
-        try:
-            c = np.sqrt(-2 * shift.real)
-            if first:
-                return shift, c * pencil.solve_shifted(shift, R, trans)
-            LN = pencil.solve_shifted(shift, np.hstack([R, K]), trans)
-            break
-        except np.linalg.LinAlgError:
-            if attempt == 3:
-                raise
-            logger.info("RADI: shift %s makes the solve singular, moving it left", shift)
-            shift = complex(1.05 * shift.real, shift.imag)
+    if first:
+        shift, L = solve_nearby(pencil, shift, R, trans)
+        return shift, np.sqrt(-2 * shift.real) * L
+    shift, LN = solve_nearby(pencil, shift, np.hstack([R, K]), trans)
     L, N = LN[:, : R.shape[1]], LN[:, R.shape[1] :]
-    g = G.shape[1]
-    return shift, c * (L + N @ np.linalg.solve(np.eye(g) - G.T @ N, G.T @ L))
+    small = np.eye(G.shape[1]) - G.T @ N
+    return shift, np.sqrt(-2 * shift.real) * (L + N @ np.linalg.solve(small, G.T @ L))
 
 
 def _next_shift(pencil, strategy, basis, R, K, G, trans):

@@ -18,11 +18,14 @@ real double step.  Shifts lie in the open left half-plane; solves use
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 import scipy.linalg as sla
 
 __all__ = [
     "check_shifts",
+    "solve_nearby",
     "orth",
     "ritz_values",
     "projection_shifts",
@@ -31,6 +34,8 @@ __all__ = [
 ]
 
 _REAL_TOL = 1e-8
+
+logger = logging.getLogger(__name__)
 
 
 def _canonical(values):
@@ -74,6 +79,25 @@ def check_shifts(shifts):
             continue
         out.append(shift)
     return np.array(out, dtype=complex)
+
+
+def solve_nearby(pencil, shift, X, trans, *, attempts=3):
+    """Return ``(shift, pencil.solve_shifted(shift, X, trans))``, moving a bad shift.
+
+    A shift on an eigenvalue of the pencil that is factorized (the mirror of an
+    unstable eigenvalue is a natural shift of a stabilized closed loop, whose solves
+    go through the open-loop factorization) raises LinAlgError; the shift then moves
+    5% further left, at most ``attempts`` times.  Any shift in the open left
+    half-plane is a valid ADI / RADI shift, so the iteration stays correct.
+    """
+    for attempt in range(attempts + 1):
+        try:
+            return shift, pencil.solve_shifted(shift, X, trans)
+        except np.linalg.LinAlgError:
+            if attempt == attempts:
+                raise
+            logger.info("shift %s makes the solve singular, moving it left", shift)
+            shift = complex(1.05 * shift.real, shift.imag)
 
 
 def orth(V, *, rtol=1e-12):

@@ -6,6 +6,7 @@ from test_residuals import dense_care, lift, ode_problem, reduced, rel_err, sadd
 from threadpoolctl import threadpool_limits
 
 from lowrank import ConvergenceError, factored_norm, newton_adi, radi
+from lowrank.newton import bernoulli_feedback
 
 
 @pytest.fixture(autouse=True)
@@ -47,6 +48,25 @@ def test_saddle_point_unstable_and_agrees_with_radi(trans):
     assert np.linalg.norm(J @ newton.Z) <= 1e-12 * np.linalg.norm(newton.Z)
     rad = radi(pencil, B, C, trans=trans, tol=1e-12)
     assert factor_distance(newton.Z, rad.Z) <= 1e-9
+
+
+@pytest.mark.parametrize("trans", [False, True])
+def test_bernoulli_start_mirrors_the_unstable_eigenvalues(trans):
+    pencil, A, E, Theta, B, C, J = saddle_problem(120, 25, m=2, p=2, unstable=2.6)
+    Ar, Er, Br, Cr = reduced(A, E, Theta, B, C)
+    beta = 0.9
+    K0 = bernoulli_feedback(pencil, B, C, beta=beta, trans=trans, k=12)
+    # closed loop on ker J, dense: A - beta B K0^T (control) or A - beta K0 C (filter)
+    A_cl = A - beta * (B @ K0.T if trans else K0 @ C)
+    open_loop = np.linalg.eigvals(np.linalg.solve(Er, Ar))
+    closed = np.linalg.eigvals(np.linalg.solve(Er, Theta.T @ A_cl @ Theta))
+    unstable = open_loop[open_loop.real > 0]
+    assert unstable.size > 0 and closed.real.max() < 0
+    expected = np.concatenate([open_loop[open_loop.real <= 0], -unstable.conj()])
+    assert max(np.abs(expected - value).min() / abs(value) for value in closed) <= 1e-8
+    result = newton_adi(pencil, B, C, beta=beta, trans=trans, tol=1e-12, K0="bernoulli")
+    X = lift(Theta, dense_care(Ar, Er, Br, Cr, beta, trans))
+    assert rel_err(result.Z @ result.Z.T, X) <= 1e-8
 
 
 def test_caller_feedback():
