@@ -15,17 +15,21 @@ model) and about the Newton steady state v_inf (the exact one).  Per l:
   (``actual_margin``, to compare with ``1 / (gamma_factor * gamma_l)``).
 
 Every row is cached on disk (keyed by level, flow parameters, l and tolerances), so a
-rerun or a crash loses nothing.
+rerun or a crash loses nothing.  Rows are independent: ``--workers N`` computes N at a
+time in forked processes (one BLAS thread each; about 3-4 GB each at level 2).
 
     python -m benchmarks.table1 [--level L] [--ells 3 5 6 7 8 10] [--out FILE.json]
+                                [--workers 2]
 """
 
 from __future__ import annotations
 
 import argparse
+import concurrent.futures as cf
 import hashlib
 import json
 import logging
+import multiprocessing as mp
 import os
 import pickle
 import time
@@ -201,6 +205,15 @@ def table1_row(
     }
 
 
+def _row_in_worker(level, l, options, picard_steps, refresh):
+    """`cached_row` in a worker process: model and steady states from the disk cache."""
+    model = fem.cylinder_wake(level=level)
+    states = model.steady_states(picard_steps=picard_steps)
+    start = time.perf_counter()
+    row = cached_row(model, l, options, states=states, refresh=refresh)
+    return row, time.perf_counter() - start
+
+
 def markdown(rows):
     """Return Table 1 as a Markdown table, with the paper's values beside ours."""
     lines = [
@@ -230,6 +243,7 @@ def main(argv=None):
         help="controller gamma relative to the optimal one (> 1)",
     )
     parser.add_argument("--no-cache", action="store_true", help="recompute cached rows")
+    parser.add_argument("--workers", type=int, default=2, help="rows computed at a time")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", datefmt="%H:%M:%S")
     for name in ("skfem", "lowrank", "fem"):
@@ -237,6 +251,8 @@ def main(argv=None):
     logging.getLogger("lowrank.robust").setLevel(logging.INFO)  # one line per Riccati pair
     if args.gamma_factor <= 1:
         parser.error("--gamma-factor must be larger than 1")
+    if args.workers < 1:
+        parser.error("--workers must be at least 1")
 
     start = time.perf_counter()
     model = fem.cylinder_wake(level=args.level)
@@ -255,11 +271,24 @@ def main(argv=None):
             parser.error(f"l = {l} is not a computed Picard iterate (0..{picard_steps})")
 
     options = {**OPTIONS, "gamma_factor": args.gamma_factor}
-    rows = []
-    for l in args.ells:
-        t = time.perf_counter()
-        rows.append(cached_row(model, l, options, states=states, refresh=args.no_cache))
-        timings[f"l={l}"] = time.perf_counter() - t
+    rows = {}
+    if args.workers == 1:
+        for l in args.ells:
+            t = time.perf_counter()
+            rows[l] = cached_row(model, l, options, states=states, refresh=args.no_cache)
+            timings[f"l={l}"] = time.perf_counter() - t
+    else:
+        pool = cf.ProcessPoolExecutor(args.workers, mp_context=mp.get_context("fork"))
+        with pool:
+            jobs = {
+                pool.submit(_row_in_worker, args.level, l, options, picard_steps, args.no_cache): l
+                for l in args.ells
+            }
+            for job in cf.as_completed(jobs):
+                l = jobs[job]
+                rows[l], timings[f"l={l}"] = job.result()
+                logger.info("l = %d: row done", l)
+    rows = [rows[l] for l in args.ells]
 
     timings["total"] = time.perf_counter() - start
     print(markdown(rows))

@@ -27,3 +27,33 @@ def test_markdown_shows_paper_values():
     }
     table = markdown([row])
     assert "| 8 | 0.007 (0.006) | 0.100 (0.123) | 0.240 (0.24) |" in table
+
+
+def test_main_collects_rows_from_workers_in_order(model, states, tmp_path):
+    """Cached rows (written here) come back through two worker processes, in --ells order."""
+    import json
+
+    from benchmarks import table1
+
+    fake = {}
+    for l in (5, 3):
+        row = {
+            "l": l,
+            "rel_err": float(states.rel_err[l]),
+            "delta_hinf": 1.0 / l,
+            "gamma_inv": 0.2,
+            "gamma_mg_inv": 0.2,
+            "guaranteed": False,
+            "closed_loop_stable": True,
+            "actual_margin": 0.1,
+        }
+        path = table1._row_path(model, l, table1.OPTIONS)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(row))
+        fake[l] = row
+    out = tmp_path / "table1.json"
+    table1.main(["--level", "0", "--ells", "5", "3", "--workers", "2", "--out", str(out)])
+    result = json.loads(out.read_text())
+    assert [row["l"] for row in result["rows"]] == [5, 3]
+    assert result["rows"] == [fake[5], fake[3]]
+    assert {"l=5", "l=3", "total"} <= set(result["timings"])
