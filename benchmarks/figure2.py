@@ -184,7 +184,7 @@ def main(argv=None):
     )
 
     def checkpoint(tag):
-        options = (args.level, args.dt, args.size, args.seed, args.relinearize_tol)
+        options = (args.level, args.T, args.dt, args.size, args.seed, args.relinearize_tol)
         digest = hashlib.sha1(repr(options).encode())
         return fem.cache_dir() / f"figure2_{tag}_{args.scheme}_{digest.hexdigest()[:12]}.npz"
 
