@@ -58,8 +58,22 @@ __all__ = [
 logger = logging.getLogger(__name__)
 
 
+class _ControllerPorts:
+    """Inputs and outputs of a controller from its ``B`` (n_K x p) and ``C`` (m x n_K)."""
+
+    @property
+    def n_outputs(self):
+        """Number of plant outputs p the controller reads."""
+        return self.B.shape[1]
+
+    @property
+    def n_inputs(self):
+        """Number of plant inputs m the controller drives."""
+        return self.C.shape[0]
+
+
 @dataclass(frozen=True)
-class Controller:
+class Controller(_ControllerPorts):
     """Dense state-space controller ``x_K' = A x_K + B e``, ``u = C x_K``.
 
     Attributes
@@ -95,19 +109,9 @@ class Controller:
         """Number of controller states k."""
         return self.A.shape[0]
 
-    @property
-    def n_outputs(self):
-        """Number of plant outputs p the controller reads."""
-        return self.B.shape[1]
-
-    @property
-    def n_inputs(self):
-        """Number of plant inputs m the controller drives."""
-        return self.C.shape[0]
-
 
 @dataclass(frozen=True)
-class FullOrderController:
+class FullOrderController(_ControllerPorts):
     """Descriptor controller ``E x_K' = (A - U V^T) x_K + B e``, ``u = C x_K``.
 
     Its pencil is a rank-(m + p) `LowRankUpdate` of the plant's, so it is applied through
@@ -130,16 +134,6 @@ class FullOrderController:
     def order(self):
         """Number of controller states n (those of the plant)."""
         return self.pencil.n
-
-    @property
-    def n_outputs(self):
-        """Number of plant outputs p the controller reads."""
-        return self.B.shape[1]
-
-    @property
-    def n_inputs(self):
-        """Number of plant inputs m the controller drives."""
-        return self.C.shape[0]
 
     def transfer_function(self):
         """The controller as a `DescriptorSystem` ``K(s) = C (sE - A_K)^{-1} B``."""
