@@ -260,7 +260,9 @@ def main(argv=None):
     parser.add_argument("--memory-gb", type=float, default=20.0)
     parser.add_argument("--tol", type=float, default=1e-10, help="Riccati relative residual")
     parser.add_argument("--maxiter", type=int, default=600, help="RADI steps per equation")
-    parser.add_argument("--force", action="store_true", help="recompute levels in --out")
+    parser.add_argument(
+        "--force", action="store_true", help="recompute the --levels already in --out"
+    )
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", datefmt="%H:%M:%S")
     if args.gamma_factor <= 1:
@@ -270,7 +272,7 @@ def main(argv=None):
         parser.error(f"levels {bad} are not mesh levels {fem.LEVELS}")
 
     data = json.loads(args.out.read_text()) if args.out.exists() else {"levels": []}
-    done = {r["level"]: r for r in data["levels"] if "stages" in r and not args.force}
+    done = {r["level"]: r for r in data["levels"]}
     kwargs = {
         "ell": args.ell,
         "picard": args.picard,
@@ -281,7 +283,7 @@ def main(argv=None):
     }
     context = mp.get_context("fork")
     for level in args.levels:
-        if level in done:
+        if "stages" in done.get(level, {}) and not args.force:
             logger.info("level %d: in %s already (--force recomputes)", level, args.out)
             continue
         n_v = _velocities(level)
