@@ -321,6 +321,20 @@ def bench_external(*, tol, nu, pymess):
     }
 
 
+def _warm_up():
+    """Load the sparse solver libraries and compile the kernels before anything is timed.
+
+    The first factorization in a process loads MKL PARDISO and the first solver call
+    compiles numba kernels: about 1 s CPU that would otherwise land on whichever solver
+    runs first (ours).
+    """
+    from lowrank import SparsePencil, newton_adi, radi
+
+    A, B, C = fdm_convection_diffusion(10)
+    for solver in (radi, newton_adi):
+        solver(SparsePencil(None, A), B, C, trans=True, tol=1e-8)
+
+
 def bench_fdm(*, tol, n0, pymess):
     """The ODE-type convection-diffusion problem: ours against pyMOR and PyM.E.S.S."""
     from lowrank import SparsePencil
@@ -521,6 +535,7 @@ def main(argv=None):
         f"{'available' if have_pymor() else 'not installed'}; BLAS threads: 1"
     )
     results = {"tol": args.tol, "equation": "LQG control (trans=True, beta=1)", "problems": []}
+    _warm_up()
     for problem in args.problems:
         if problem == "external":
             res = bench_external(tol=args.tol, nu=args.nu, pymess=pymess)
