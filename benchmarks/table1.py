@@ -132,7 +132,7 @@ def table1_row(
     l,
     *,
     riccati_tol=1e-10,
-    riccati_maxiter=600,
+    riccati_maxiter=1500,
     gamma_rtol=1e-4,
     hinf_rtol=1e-6,
     gamma_factor=1.05,
