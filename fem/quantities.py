@@ -24,7 +24,7 @@ from skfem import asm
 from . import forms
 from .mesh import CENTER, RADIUS
 
-__all__ = ["Forces", "forces"]
+__all__ = ["Forces", "ForceFunctional", "forces"]
 
 
 @dataclass(frozen=True)
@@ -44,6 +44,41 @@ def _vertex(model, point):
     return k
 
 
+class ForceFunctional:
+    """The volume formulation of drag and lift, assembled once per model.
+
+    ``__call__(x, p, h, x_t=None)`` returns ``(c_D, c_L, delta_p)`` of the full P2
+    velocity ``x``, the pressure ``p``, the convection vector ``h = ((x . grad) x, w)``
+    (all test functions) and, for unsteady flows, the rate ``x_t`` (zero at the
+    Dirichlet unknowns).
+    """
+
+    def __init__(self, model):
+        bu, bp = model.basis_u, model.basis_p
+        W = np.zeros((2, bu.N))
+        dofs = model._cylinder_dofs
+        for c in range(2):
+            W[c, dofs[dofs % 2 == c]] = 1.0
+        self.W = W
+        self.WM = (asm(forms.mass, bu) @ W.T).T
+        self.WK = model.params.nu * (asm(forms.viscous, bu) @ W.T).T
+        self.WDiv = (asm(forms.divergence, bu, bp) @ W.T).T
+        self.scale = 2.0 / (model.params.U_mean**2 * 2 * RADIUS)
+        self.points = [
+            _vertex(model, (CENTER[0] - RADIUS, CENTER[1])),
+            _vertex(model, (CENTER[0] + RADIUS, CENTER[1])),
+        ]
+
+    def __call__(self, x, p, h, x_t=None):
+        """Return ``(c_D, c_L, delta_p)`` (see the class docstring)."""
+        # Without the Robin term: on the inner slit rows the remainder is the slit traction.
+        momentum = self.WK @ x + self.W @ h - self.WDiv @ p
+        if x_t is not None:
+            momentum = momentum + self.WM @ x_t
+        c_D, c_L = -self.scale * momentum
+        return float(c_D), float(c_L), float(p[self.points[0]] - p[self.points[1]])
+
+
 def forces(model, v, p):
     """Return :class:`Forces` for the inner velocity ``v`` (n_v,) and pressure ``p`` (n_p,).
 
@@ -57,20 +92,4 @@ def forces(model, v, p):
     p = np.asarray(p, dtype=float)
     if p.shape != (model.n_p,):
         raise ValueError(f"pressure has shape {p.shape}, expected ({model.n_p},)")
-    prm = model.params
-    bu, bp = model.basis_u, model.basis_p
-    K = asm(forms.viscous, bu)
-    Div = asm(forms.divergence, bu, bp)
-    N = model._kernel.matrix(x)
-    # Without the Robin term: on the inner slit rows the remainder is the slit traction.
-    mom = prm.nu * (K @ x) + N @ x - Div.T @ p
-    scale = 2.0 / (prm.U_mean**2 * 2 * RADIUS)
-    coefficients = []
-    for c in range(2):
-        w = np.zeros(bu.N)
-        dofs = model._cylinder_dofs
-        w[dofs[dofs % 2 == c]] = 1.0
-        coefficients.append(-scale * (w @ mom))
-    front = _vertex(model, (CENTER[0] - RADIUS, CENTER[1]))
-    back = _vertex(model, (CENTER[0] + RADIUS, CENTER[1]))
-    return Forces(c_D=coefficients[0], c_L=coefficients[1], delta_p=float(p[front] - p[back]))
+    return Forces(*ForceFunctional(model)(x, p, model._kernel.matrix(x) @ x))

@@ -98,12 +98,10 @@ import numpy as np
 import scipy.linalg as la
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
-from skfem import asm
 from threadpoolctl import threadpool_limits
 
-from . import forms
 from ._timekernels import ConvectionVector
-from .mesh import CENTER, RADIUS
+from .quantities import ForceFunctional
 
 __all__ = [
     "SCHEMES",
@@ -404,50 +402,6 @@ class _Flow:
     def F(self, v):
         """Inner rows of ``((x . grad) x, w)``."""
         return self.convection(self.full(v))[self.inner]
-
-
-class _Forces:
-    """Drag, lift and pressure difference of unsteady states (volume formulation)."""
-
-    def __init__(self, flow):
-        model = flow.model
-        bu, bp = model.basis_u, model.basis_p
-        b = model.mesh.boundaries
-        dofs = bu.get_dofs(np.concatenate([b["cylinder"], b["slit1"], b["slit2"]])).all()
-        M = asm(forms.mass, bu)
-        K = asm(forms.viscous, bu)
-        Div = asm(forms.divergence, bu, bp)
-        self.W = np.zeros((2, bu.N))
-        for c in range(2):
-            self.W[c, dofs[dofs % 2 == c]] = 1.0
-        self.WM = (M @ self.W.T).T
-        self.WK = model.params.nu * (K @ self.W.T).T
-        self.WDiv = (Div @ self.W.T).T
-        self.scale = 2.0 / (model.params.U_mean**2 * 2 * RADIUS)
-        self.flow = flow
-        self.points = [
-            _vertex(model, (CENTER[0] - RADIUS, CENTER[1])),
-            _vertex(model, (CENTER[0] + RADIUS, CENTER[1])),
-        ]
-
-    def __call__(self, v, v_t, p):
-        """Return ``(c_D, c_L, delta_p)`` of velocity ``v``, its rate ``v_t``, pressure ``p``."""
-        flow = self.flow
-        x = flow.full(v)
-        x_t = np.zeros_like(x)
-        x_t[flow.inner] = v_t
-        h = flow.convection(x)
-        mom = self.WM @ x_t + self.WK @ x + self.W @ h - self.WDiv @ p
-        c_D, c_L = -self.scale * mom
-        return c_D, c_L, p[self.points[0]] - p[self.points[1]]
-
-
-def _vertex(model, point):
-    d = np.linalg.norm(model.mesh.p - np.asarray(point)[:, None], axis=0)
-    k = int(np.argmin(d))
-    if d[k] > 1e-12:
-        raise RuntimeError(f"point {point} is not a mesh vertex")
-    return k
 
 
 # ----------------------------------------------------------------------------- schemes
@@ -797,7 +751,13 @@ def simulate(
     stepper = _SCHEME_CLASSES[scheme](
         flow, dt, B_plant, backend, v_ref, relinearize_every, relinearize_tol
     )
-    force_eval = _Forces(flow) if record_forces else None
+    functional = ForceFunctional(model) if record_forces else None
+
+    def force_eval(v, v_t, p):
+        x, x_t = flow.full(v), np.zeros(model.lifting.size)
+        x_t[flow.inner] = v_t
+        return functional(x, p, flow.convection(x), x_t)
+
     k = 0 if K_ctrl is None else K_ctrl[0].shape[0]
     m = model.B.shape[1]
     A_K, B_K, C_K = K_ctrl if K_ctrl is not None else (None, None, np.zeros((m, 0)))
