@@ -161,10 +161,10 @@ def run_level(level, *, ell, picard, gamma_factor, with_gamma, backend, tol, max
     )
     record["rel_err"] = float(states.rel_err[ell])
     options = {} if backend is None else {"backend": backend}
-    pencil = model.linearize(states.picard(ell)).pencil(cache_size=2, **options)
-    exact = model.linearize(states.v_inf).pencil(cache_size=2, **options)
-    system = model.linearize(states.v_inf)
-    B, C = system.B, system.C
+    nominal, system = model.linearize(states.picard(ell)), model.linearize(states.v_inf)
+    pencil = nominal.pencil(cache_size=2, **options)
+    exact = system.pencil(cache_size=2, **options)
+    B, C = nominal.B, nominal.C  # the same for every linearization
 
     def solve_pair(gamma):
         pair = riccati_pair(pencil, B, C, gamma=gamma, tol=tol, maxiter=maxiter)
