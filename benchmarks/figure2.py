@@ -30,7 +30,7 @@ from fem import timestepping as ts
 
 logger = logging.getLogger("benchmarks.figure2")
 
-_CONTROLLER_VERSION = 1
+_CONTROLLER_VERSION = 2  # 2: central controller with B_K = beta Y C^T
 
 
 def parse_controller(text):

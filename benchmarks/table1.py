@@ -71,8 +71,14 @@ def _cache_key(model, l, options):
 OPTIONS = {"riccati_tol": 1e-10, "gamma_rtol": 1e-4, "hinf_rtol": 1e-6, "gamma_factor": 1.05}
 
 
+#: Rows computed by older code are recomputed (2: central controller with B_K = beta Y C^T);
+#: the Riccati pairs stay valid.
+_ROW_VERSION = 2
+
+
 def _row_path(model, l, options):
-    return fem.cache_dir() / "table1" / f"row-{_cache_key(model, l, options)}.json"
+    key = _cache_key(model, l, {**options, "row_version": _ROW_VERSION})
+    return fem.cache_dir() / "table1" / f"row-{key}.json"
 
 
 def cached_row(model, l, options=OPTIONS, *, states=None, refresh=False):

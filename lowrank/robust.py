@@ -372,8 +372,14 @@ def central_controller(pencil, B, C, pair, *, order=None, threshold=1e-10):
     On the balanced reduced plant (``X_r = Y_r = S_k``, see `_balanced_plant`), with
     ``Z = (I - gamma^{-2} Y X)^{-1}`` (DESIGN.md section 4; McFarlane & Glover 1990):
 
-    .. math:: A_K = A - \beta Y C^T C - B B^T X Z, \quad B_K = Y C^T, \quad
-              C_K = -B^T X Z.
+    .. math:: A_K = A - \beta Y C^T C - B B^T X Z, \quad B_K = \beta Y C^T, \quad
+              C_K = -B^T X Z,
+
+    the observer form ``A_K = A - B_K C + B C_K`` with the gain ``L = beta Y C^T`` of the
+    factors (14).  DESIGN.md writes ``B_K = Y C^T``; that controller is no observer
+    (``y`` enters scaled by ``1/beta`` against ``L C x_K``) and misses the claimed
+    margin ``1/gamma`` on dense test plants (0.338 for 1/gamma = 0.355), while this one
+    attains it (`tests/test_robust.py`).
 
     Parameters
     ----------
@@ -396,7 +402,7 @@ def central_controller(pencil, B, C, pair, *, order=None, threshold=1e-10):
     Z = 1.0 / (1.0 - S**2 / pair.gamma**2)
     C_K = -(B_r.T * (S * Z))
     A_K = A_r - pair.beta * S[:, None] * (C_r.T @ C_r) + B_r @ C_K
-    return Controller(A_K, S[:, None] * C_r.T, C_K)
+    return Controller(A_K, pair.beta * S[:, None] * C_r.T, C_K)
 
 
 def full_order_central_controller(pencil, B, C, pair):
@@ -406,7 +412,7 @@ def full_order_central_controller(pencil, B, C, pair):
     ``K_c = E^T X B``), with :math:`Z_E = (I - \gamma^{-2} Y E^T X E)^{-1}` applied
     by Sherman-Morrison-Woodbury on ``M = Zo^T E^T Zc``:
 
-    .. math:: E \dot x_K = (A - \beta L C - B F^T) x_K + L e, \quad u = -F^T x_K,
+    .. math:: E \dot x_K = (A - \beta L C - B F^T) x_K + \beta L e, \quad u = -F^T x_K,
               \quad F = Z_E^T K_c = K_c + \gamma^{-2} E^T Zc
               (I - \gamma^{-2} M^T M)^{-1} M^T Zo^T K_c,
 
@@ -427,7 +433,7 @@ def full_order_central_controller(pencil, B, C, pair):
     small = np.eye(M.shape[1]) - (M.T @ M) / gamma2
     F = K_c + pencil.apply_E(Zc @ np.linalg.solve(small, M.T @ (Zo.T @ K_c)), trans=True) / gamma2
     controller_pencil = LowRankUpdate(pencil, np.hstack([pair.beta * L, B]), np.hstack([C.T, F]))
-    return FullOrderController(controller_pencil, L, -F.T)
+    return FullOrderController(controller_pencil, pair.beta * L, -F.T)
 
 
 def mcfarlane_glover_controller(pencil, B, C, lqg, gamma, *, order=None, threshold=1e-10):

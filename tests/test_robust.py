@@ -65,7 +65,7 @@ def dense_central(A, B, C, gamma):
     beta = 1 - gamma**-2
     X, Y = dense_pair(A, B, C, beta)
     Z = np.linalg.inv(np.eye(len(A)) - Y @ X / gamma**2)
-    return A - beta * Y @ C.T @ C - B @ B.T @ X @ Z, Y @ C.T, -B.T @ X @ Z
+    return A - beta * Y @ C.T @ C - B @ B.T @ X @ Z, beta * Y @ C.T, -B.T @ X @ Z
 
 
 def loop_matrix(A, B, C, A_K, B_K, C_K):
@@ -141,6 +141,18 @@ def test_full_order_controller_matches_dense(descriptor_plant):
         rtol=1e-8,
     )
     assert margin == pytest.approx(dense_margin, rel=1e-6)
+
+
+@pytest.mark.parametrize("factor", [1.05, 1.5])
+@pytest.mark.parametrize("seed", [3, 5, 7])
+def test_central_controller_attains_its_claimed_margin(seed, factor):
+    """(3) with 1/epsilon = gamma: margin >= 1/gamma w.r.t. the factors (14) of the pair."""
+    A, B, C = unstable_plant(seed=seed)
+    pencil = SparsePencil(None, sp.csr_matrix(A))
+    gamma = factor * optimal_gamma(pencil, B, C, rtol=1e-8).gamma
+    pair = riccati_pair(pencil, B, C, gamma=gamma)
+    margin, _ = robustness_margin(pencil, B, C, central_controller(pencil, B, C, pair), pair)
+    assert margin >= (1 - 1e-6) / gamma
 
 
 def test_mcfarlane_glover_attains_its_margin(plant, gamma_result):
