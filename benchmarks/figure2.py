@@ -217,7 +217,8 @@ def main(argv=None):
             tol=args.riccati_tol,
         )
         print(f"  {info}", flush=True)
-        tag = f"K{args.controller}_{K.order}_{args.gamma_factor}"
+        matrices = hashlib.sha1(b"".join(M.tobytes() for M in (K.A, K.B, K.C))).hexdigest()
+        tag = f"K{args.controller}_{K.order}_{args.gamma_factor}_{matrices[:8]}"
         if (args.riccati_tol, args.gamma_from, args.order) != (1e-10, "mg", None):
             tag += f"_{args.riccati_tol}_{args.gamma_from}_{args.order}"
         try:
