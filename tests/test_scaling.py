@@ -1,6 +1,7 @@
 """benchmarks.scaling: backend choice, memory sampling, exponents, and a level-0 run."""
 
 import json
+import time
 
 import numpy as np
 import pytest
@@ -26,6 +27,7 @@ def test_peak_memory_sees_a_temporary_allocation():
         block = np.ones(40 * 2**20 // 8)  # 40 MB, touched
         block += 1.0
         during = scaling.PeakMemory.rss_mb()
+        time.sleep(0.1)  # sampled every 5 ms: it must live a few intervals to be seen
         del block
     assert during - before > 30
     assert memory.peak_mb >= during
