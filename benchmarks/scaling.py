@@ -39,6 +39,7 @@ import resource
 import threading
 import time
 from pathlib import Path
+from queue import Empty
 
 import numpy as np
 
@@ -204,6 +205,20 @@ def _child(queue, level, kwargs):
         queue.put(("error", f"{type(err).__name__}: {err}"))
 
 
+def _wait(child, queue):
+    """The child's ``(status, value)``, or an error if it died without reporting."""
+    while True:
+        try:
+            result = queue.get(timeout=5)
+        except Empty:
+            if child.is_alive():
+                continue
+            child.join()
+            return "error", f"the level's process died (exit code {child.exitcode})"
+        child.join()
+        return result
+
+
 def fit_exponents(records):
     """Least-squares exponent ``e`` of ``seconds ~ n^e`` per stage (n = n_v + n_p)."""
     exponents = {}
@@ -281,7 +296,9 @@ def main(argv=None):
         "tol": args.tol,
         "maxiter": args.maxiter,
     }
-    context = mp.get_context("fork")
+    # spawn: a forked child inherits the parent's MKL/OpenMP thread state, which crashed
+    # it silently when the parent had factorized before (seen under pytest)
+    context = mp.get_context("spawn")
     for level in args.levels:
         if "stages" in done.get(level, {}) and not args.force:
             logger.info("level %d: in %s already (--force recomputes)", level, args.out)
@@ -308,8 +325,7 @@ def main(argv=None):
         queue = context.Queue()
         child = context.Process(target=_child, args=(queue, level, {**kwargs, "backend": backend}))
         child.start()
-        status, value = queue.get()
-        child.join()
+        status, value = _wait(child, queue)
         peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
         if status == "ok":
             value.update(estimated_gb=estimate, child_peak_mb_upper=peak)

@@ -16,7 +16,7 @@ model) and about the Newton steady state v_inf (the exact one).  Per l:
 
 Every row is cached on disk (keyed by level, flow parameters, l and tolerances), so a
 rerun or a crash loses nothing.  Rows are independent: ``--workers N`` computes N at a
-time in forked processes (one BLAS thread each; about 3-4 GB each at level 2).
+time in separate processes (one BLAS thread each; about 3-4 GB each at level 2).
 
     python -m benchmarks.table1 [--level L] [--ells 3 5 6 7 8 10] [--out FILE.json]
                                 [--workers 2]
@@ -284,7 +284,8 @@ def main(argv=None):
             rows[l] = cached_row(model, l, options, states=states, refresh=args.no_cache)
             timings[f"l={l}"] = time.perf_counter() - t
     else:
-        pool = cf.ProcessPoolExecutor(args.workers, mp_context=mp.get_context("fork"))
+        # spawn: forked workers inherit the MKL thread state of a parent that factorized
+        pool = cf.ProcessPoolExecutor(args.workers, mp_context=mp.get_context("spawn"))
         with pool:
             jobs = {
                 pool.submit(_row_in_worker, args.level, l, options, picard_steps, args.no_cache): l
