@@ -310,13 +310,17 @@ def bench_external(*, tol, nu, pymess):
             row["seconds"] = row["lrnm_seconds"] + k0_seconds
             row["cpu_seconds"] = row["lrnm_cpu_seconds"] + k0_cpu
         rows.append(_finish(row, pencil, ext.B, ext.C))
+    return _record("external", ext.B, ext.C, rows, n_p=int(ext.J.shape[0]), nu=nu)
+
+
+def _record(problem, B, C, rows, **extra):
+    """The JSON record of one problem: its sizes, extra fields and the solver rows."""
     return {
-        "problem": "external",
-        "n": ext.n,
-        "n_p": int(ext.J.shape[0]),
-        "m": ext.B.shape[1],
-        "p": ext.C.shape[0],
-        "nu": nu,
+        "problem": problem,
+        "n": B.shape[0],
+        "m": B.shape[1],
+        "p": C.shape[0],
+        **extra,
         "rows": rows,
     }
 
@@ -359,14 +363,7 @@ def bench_fdm(*, tol, n0, pymess):
         rows.append(
             _finish(run_pymess(pymess, kind="std", E=E, A=A, B=B, C=C, tol=tol), pencil, B, C)
         )
-    return {
-        "problem": "fdm",
-        "n": A.shape[0],
-        "m": B.shape[1],
-        "p": C.shape[0],
-        "n0": n0,
-        "rows": rows,
-    }
+    return _record("fdm", B, C, rows, n0=n0)
 
 
 def _dense_care_residual(A, B, C, X):
@@ -457,15 +454,7 @@ def bench_small(*, tol, n0):
                 "peak_frequency": float(fpeak),
             }
         )
-    return {
-        "problem": "small",
-        "n": A.shape[0],
-        "m": B.shape[1],
-        "p": C.shape[0],
-        "n0": n0,
-        "rows": rows,
-        "hinf": hinf_rows,
-    }
+    return _record("small", B, C, rows, n0=n0, hinf=hinf_rows)
 
 
 def markdown_table(results):
