@@ -5,7 +5,7 @@ mesh level and in a fresh child process (so that peak memory is per level and a 
 loses one level only), the stages
 
 - ``mesh``: gmsh meshing (the on-disk mesh cache is bypassed),
-- ``assembly``: the Taylor-Hood matrices, B and C,
+- ``assembly``: the Taylor-Hood matrices, B and C (on the cached mesh),
 - ``steady``: Stokes, ``--picard`` Picard steps and Newton (no steady-state cache),
 - ``lqg``: the LQG Riccati pair (control and filter, RADI) about the Picard iterate
   ``v_l`` (``--ell``),
@@ -153,8 +153,12 @@ def run_level(level, *, ell, picard, gamma_factor, with_gamma, backend, tol, max
         return value
 
     stage("mesh", lambda: (cylinder_mesh(level, cache=False), {}))
-    model = stage("assembly", lambda: (fem.cylinder_wake(level, cache=False), {}))
-    record["stages"]["assembly"]["seconds"] = model.timings["assembly"]
+
+    def assemble():  # on the cached mesh (the estimate wrote it): no second meshing
+        model = fem.cylinder_wake(level)
+        return model, {"seconds": model.timings["assembly"]}  # without reading the mesh
+
+    model = stage("assembly", assemble)
     record.update(n_v=model.n_v, n_p=model.n_p)
     states = stage(
         "steady",
