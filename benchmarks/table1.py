@@ -211,6 +211,14 @@ def table1_row(
     }
 
 
+def _configure_logging():
+    """Progress lines: one per stage and per Riccati pair (also in worker processes)."""
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", datefmt="%H:%M:%S")
+    for name in ("skfem", "lowrank", "fem"):
+        logging.getLogger(name).setLevel(logging.WARNING)
+    logging.getLogger("lowrank.robust").setLevel(logging.INFO)
+
+
 def _row_in_worker(level, l, options, picard_steps, refresh):
     """`cached_row` in a worker process: model and steady states from the disk cache."""
     model = fem.cylinder_wake(level=level)
@@ -251,10 +259,7 @@ def main(argv=None):
     parser.add_argument("--no-cache", action="store_true", help="recompute cached rows")
     parser.add_argument("--workers", type=int, default=2, help="rows computed at a time")
     args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", datefmt="%H:%M:%S")
-    for name in ("skfem", "lowrank", "fem"):
-        logging.getLogger(name).setLevel(logging.WARNING)
-    logging.getLogger("lowrank.robust").setLevel(logging.INFO)  # one line per Riccati pair
+    _configure_logging()
     if args.gamma_factor <= 1:
         parser.error("--gamma-factor must be larger than 1")
     if args.workers < 1:
@@ -285,7 +290,9 @@ def main(argv=None):
             timings[f"l={l}"] = time.perf_counter() - t
     else:
         # spawn: forked workers inherit the MKL thread state of a parent that factorized
-        pool = cf.ProcessPoolExecutor(args.workers, mp_context=mp.get_context("spawn"))
+        pool = cf.ProcessPoolExecutor(
+            args.workers, mp_context=mp.get_context("spawn"), initializer=_configure_logging
+        )
         with pool:
             jobs = {
                 pool.submit(_row_in_worker, args.level, l, options, picard_steps, args.no_cache): l
