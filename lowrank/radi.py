@@ -37,7 +37,7 @@ import scipy.linalg as sla
 from .adi import _check_factor
 from .residuals import gram_norm
 from .results import RiccatiResult, not_converged
-from .shifts import check_shifts, hamiltonian_shift, projection_shifts, solve_nearby
+from .shifts import check_shifts, gap_shift, hamiltonian_shift, projection_shifts, solve_nearby
 
 __all__ = ["radi", "check_beta"]
 
@@ -88,6 +88,7 @@ def radi(
     maxiter=300,
     shifts="hamiltonian",
     subspace_blocks=4,
+    stall_steps=3,
     callback=None,
     warn=False,
 ):
@@ -120,6 +121,12 @@ def radi(
     subspace_blocks : int
         Number of newest solution blocks that span the projection space of the
         adaptive shifts.
+    stall_steps : int or None
+        Adaptive shifts only: when the residual has not halved over this many
+        iterations, the next shift is `lowrank.shifts.gap_shift` (a real shift in the
+        residual's spectral range that the shifts so far damp least; at most one per
+        ``stall_steps`` iterations).  Stiff modes need it: on the cylinder wake's Robin
+        slits it halves the steps.  None or 0 switches it off.
     callback : callable, optional
         ``callback(iteration, rel_residual)`` after every step.
     warn : bool
@@ -174,18 +181,28 @@ def radi(
     res = norm0
     step = 0
     position = 0
+    trail, gap_at, span = [norm0], -np.inf, None
     solve_seconds = shift_seconds = 0.0
     basis = pencil.project(R, trans=True)
     while res > target and step < maxiter:
         t = time.perf_counter()
+        stalled = (
+            fixed is None
+            and stall_steps
+            and len(trail) > stall_steps
+            and trail[-1] > trail[-1 - stall_steps] / 2
+            and len(trail) - gap_at > stall_steps
+        )
+        shift = None
         if fixed is not None:
             shift = fixed[position % len(fixed)]
             position += 1
-        else:
+        elif stalled:
+            shift, span = gap_shift(pencil, R, used, trans=trans, K=K, G=G, span=span)
+            gap_at = len(trail)
+        if shift is None:
             shift = _next_shift(pencil, shifts, basis, R, K, G, trans)
         shift_seconds += time.perf_counter() - t
-        a = shift.real
-        c = np.sqrt(-2 * a)
         t = time.perf_counter()
         shift, V = _solve(pencil, shift, R, K, G, trans, first=step == 0)
         a = shift.real
@@ -208,6 +225,7 @@ def radi(
         blocks.append(block)
         basis = np.hstack(blocks[-subspace_blocks:])
         res = gram_norm(R)
+        trail.append(res)
         history.extend([res / norm0] * (2 if shift.imag else 1))
         logger.info(
             "RADI step %d: shift %.4g%+.4gj, relative residual %.3e",

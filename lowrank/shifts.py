@@ -14,6 +14,8 @@ real double step.  Shifts lie in the open left half-plane; solves use
   Riccati equations", Numer. Math. 138, 2018, Sec. 4.5).
 - :func:`penzl_shifts`: Penzl's heuristic selection of a few cyclic shifts from a set of
   Ritz values (Penzl, SIAM J. Sci. Comput. 21, 2000).
+- :func:`gap_shift`: the real shift, in the spectral range the residual lives on, that the
+  shifts used so far damp least; RADI's safeguard when the residual stalls.
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ __all__ = [
     "projection_shifts",
     "hamiltonian_shift",
     "penzl_shifts",
+    "gap_shift",
 ]
 
 _REAL_TOL = 1e-8
@@ -236,6 +239,14 @@ def hamiltonian_shift(pencil, V, R, *, trans=False, K=None, G=None):
     return complex(_canonical([shift, shift.conjugate()])[0])
 
 
+def _adi_factors(points, shifts):
+    """Return ``prod_s |(x - conj s)/(x + s)|`` over ``shifts`` and their conjugates."""
+    shifts = np.asarray(shifts, dtype=complex)
+    shifts = np.concatenate([shifts, shifts[shifts.imag != 0].conj()])
+    x = np.asarray(points, dtype=complex)[:, None]
+    return np.prod(np.abs((x - shifts.conj()) / (x + shifts)), axis=1)
+
+
 def penzl_shifts(candidates, num):
     r"""Select about ``num`` cyclic shifts from candidate Ritz values (Penzl 2000).
 
@@ -260,14 +271,10 @@ def penzl_shifts(candidates, num):
     if values.size == 0:
         raise ValueError("no candidate in the open left half-plane to choose shifts from")
     full = np.concatenate([values, values.conj()])
-
-    def factor(shift):
-        return np.abs((full - np.conj(shift)) / (full + shift))
-
     reps = _canonical(full)
-    first = reps[np.argmin([factor(s).max() for s in reps])]
+    first = reps[np.argmin([_adi_factors(full, [s]).max() for s in reps])]
     chosen = [first]
-    prod = factor(first) * (factor(np.conj(first)) if first.imag else 1.0)
+    prod = _adi_factors(full, [first])
     count = 2 if first.imag else 1
     while count < num and count < reps.size * 2:
         nxt = full[np.argmax(prod)]
@@ -275,6 +282,54 @@ def penzl_shifts(candidates, num):
         if any(abs(nxt - s) <= 1e-12 * abs(s) for s in chosen):
             break
         chosen.append(nxt)
-        prod = prod * factor(nxt) * (factor(np.conj(nxt)) if nxt.imag else 1.0)
+        prod = prod * _adi_factors(full, [nxt])
         count += 2 if nxt.imag else 1
     return np.array(chosen, dtype=complex)
+
+
+def gap_shift(pencil, R, used, *, trans=False, K=None, G=None, span=None, per_decade=4):
+    r"""Return the real shift where the shifts used so far damp the residual least.
+
+    The Ritz values :math:`\theta` of the closed-loop pencil on ``range(Pi R)`` locate
+    the part of the spectrum the residual lives on; the range
+    :math:`[\min |\theta|, 10 \max |\theta|]` (Ritz values lie inside the field of
+    values, hence the margin), merged with ``span`` from earlier calls, is sampled
+    logarithmically, and the sample where the ADI rational function of ``used``,
+    :math:`\prod_s |(x - \bar s)/(x + s)|`, is largest is returned: Penzl's greedy rule
+    (Penzl 2000) on the negative real axis.  Stiff modes (the Robin slits of the
+    cylinder wake, eigenvalues down to -1e8) stall RADI's residual-Hamiltonian shifts,
+    which see only the newest solution columns; this shift reaches them.
+
+    Parameters
+    ----------
+    pencil : Pencil
+    R : (n, f) ndarray
+        Current residual factor.
+    used : array_like of complex
+        Shifts used so far (a complex pair by one or both members).
+    trans : bool
+    K, G : (n, l) ndarray, optional
+        Low-rank term of ``calA - K G^T``.
+    span : (2,) tuple of float, optional
+        ``(lo, hi)`` moduli from an earlier call, widened by this one.
+    per_decade : int
+        Samples per decade.
+
+    Returns
+    -------
+    shift : complex or None
+        Real, negative; None if neither the residual nor ``span`` gives a range.
+    span : (2,) tuple of float or None
+        The merged ``(lo, hi)``, to pass to the next call.
+    """
+    ritz = projection_shifts(pencil, pencil.project(R, trans=True), trans=trans, K=K, G=G)
+    moduli = np.abs(ritz[ritz != 0])
+    if moduli.size == 0 and span is None:
+        return None, span
+    lo, hi = (np.inf, 0.0) if span is None else span
+    if moduli.size:
+        lo, hi = min(lo, moduli.min()), max(hi, 10 * moduli.max())
+    decades = np.log10(hi / lo)
+    candidates = -np.logspace(np.log10(lo), np.log10(hi), max(2, int(per_decade * decades) + 1))
+    damping = _adi_factors(candidates, _canonical(used))
+    return complex(candidates[np.argmax(damping)]), (lo, hi)

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 from test_residuals import (
     dense_care,
     dense_riccati_residual,
@@ -14,6 +15,8 @@ from test_residuals import (
 from threadpoolctl import threadpool_limits
 
 from lowrank import ConvergenceError, ConvergenceWarning, radi, riccati_residual
+from lowrank.pencils import SaddlePointPencil, SparsePencil
+from lowrank.shifts import gap_shift
 
 
 @pytest.fixture(autouse=True)
@@ -75,6 +78,50 @@ def test_other_shift_strategies(shifts, unstable):
     pencil, A, E, _, B, C = ode_problem(100, unstable=unstable)
     result = radi(pencil, B, C, trans=True, tol=1e-11, shifts=shifts, maxiter=600)
     assert rel_err(result.Z @ result.Z.T, dense_care(A, E, B, C, 1.0, True)) <= 1e-8
+
+
+def robin_problem(seed, eps=1e-5):
+    """``saddle_problem`` with 12 velocities penalized by ``R / eps`` and controlled there.
+
+    Like the cylinder wake's Robin slits: eigenvalues down to ``-1e3 / eps`` and ``B``
+    of size ``1 / eps`` on the penalized unknowns.
+    """
+    pencil, A, E, Theta, B, C, J = saddle_problem(150, 30, m=2, p=3, unstable=2.6, seed=seed)
+    n = A.shape[0]
+    slit = np.random.default_rng(seed).choice(n, 12, replace=False)
+    weights = np.logspace(0, 3, 12)
+    A = A - np.diag(np.bincount(slit, weights, minlength=n)) / eps
+    G = np.zeros((n, 2))
+    G[slit[:6], 0], G[slit[6:], 1] = weights[:6], weights[6:]
+    pencil = SaddlePointPencil(sp.csr_matrix(E), sp.csr_matrix(A), sp.csr_matrix(J))
+    return pencil, A, E, Theta, G / eps, C
+
+
+def test_stiff_modes_need_the_gap_shifts():
+    pencil, A, E, Theta, B, C = robin_problem(4)
+    Ar, Er, Br, Cr = reduced(A, E, Theta, B, C)
+    X = lift(Theta, dense_care(Ar, Er, Br, Cr, 1.0, True))
+    result = radi(pencil, B, C, trans=True, maxiter=250)
+    assert rel_err(result.Z @ result.Z.T, X) <= 1e-7
+    assert riccati_residual(pencil, result.Z, B, C, trans=True) <= 1e-9
+    # residual-Hamiltonian shifts alone stall on the stiff modes
+    with pytest.warns(ConvergenceWarning):
+        stalled = radi(pencil, B, C, trans=True, maxiter=250, stall_steps=None, warn=True)
+    assert not stalled.converged and stalled.rel_residual > 1e3 * result.rel_residual
+
+
+def test_gap_shift_reaches_the_undamped_range():
+    n = 40
+    lam = -np.logspace(0, 6, n)
+    pencil = SparsePencil(None, sp.diags(lam).tocsr())
+    R = np.zeros((n, 2))
+    R[-5:, 0] = R[-10:-5, 1] = 1.0  # lives on the eigenvalues -1e5 .. -1e6
+    shift, span = gap_shift(pencil, R, [-1.0, -3.0 + 2.0j, -10.0, -100.0])
+    assert 1e4 <= span[0] <= span[1] <= 1e7  # Ritz values of R's span, times 10 at the top
+    assert -10 * 1e6 <= shift.real <= -1e5 and shift.imag == 0
+    # the span is kept: a later call on a moderate residual still covers the stiff range
+    again, _ = gap_shift(pencil, np.eye(n)[:, :3], [-1.0, -10.0, -100.0, shift], span=span)
+    assert again.real < -1e3
 
 
 def test_bad_input():
