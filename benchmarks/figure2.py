@@ -30,7 +30,7 @@ from fem import timestepping as ts
 
 logger = logging.getLogger("benchmarks.figure2")
 
-_CONTROLLER_VERSION = 2  # 2: central controller with B_K = beta Y C^T
+_CONTROLLER_VERSION = 3  # 2: B_K = beta Y C^T; 3: filter equations to tol / 100
 
 
 def parse_controller(text):
@@ -84,7 +84,9 @@ def robust_controller(
     logger.info("K_%d: LQG pair solved, gamma_mg = %.6g", ell, gamma_mg)
     gamma_opt = None
     if gamma_from == "opt":
-        opt = robust.optimal_gamma(pencil, system.B, system.C, tol=tol, rtol=1e-3, lqg=lqg)
+        opt = robust.optimal_gamma(
+            pencil, system.B, system.C, tol=tol, rtol=1e-3, pairs={np.inf: lqg}
+        )
         gamma_opt = opt.gamma
     gamma = gamma_factor * (gamma_mg if gamma_opt is None else gamma_opt)
     pair = robust.riccati_pair(pencil, system.B, system.C, gamma=gamma, tol=tol)

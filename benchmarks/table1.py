@@ -71,9 +71,9 @@ def _cache_key(model, l, options):
 OPTIONS = {"riccati_tol": 1e-10, "gamma_rtol": 1e-4, "hinf_rtol": 1e-6, "gamma_factor": 1.05}
 
 
-#: Rows computed by older code are recomputed (2: central controller with B_K = beta Y C^T);
-#: the Riccati pairs stay valid.
-_ROW_VERSION = 2
+#: Rows computed by older code are recomputed (2: central controller with B_K = beta Y C^T;
+#: 3: filter equations to riccati_tol / 100, which older pairs are continued to).
+_ROW_VERSION = 3
 
 
 def _row_path(model, l, options):
@@ -178,11 +178,16 @@ def table1_row(
 
     t = time.perf_counter()
     gamma_K = gamma_factor * gamma.gamma
-    if gamma_K not in pairs:
-        pairs[gamma_K] = riccati_pair(
-            pencil, B, C, gamma=gamma_K, tol=riccati_tol, maxiter=riccati_maxiter
-        )
-    pair = pairs[gamma_K]
+    pair = riccati_pair(
+        pencil,
+        B,
+        C,
+        gamma=gamma_K,
+        tol=riccati_tol,
+        resume=pairs.get(gamma_K),
+        maxiter=riccati_maxiter,
+    )
+    pairs[gamma_K] = pair
     K = central_controller(pencil, B, C, pair)
     loop = closed_loop_eigenvalues(exact_pencil, B, C, K, k=4, shifts=(0.0, 0.5 + 11j))
     stage("controller", t)

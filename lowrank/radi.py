@@ -89,6 +89,7 @@ def radi(
     shifts="hamiltonian",
     subspace_blocks=4,
     stall_steps=3,
+    resume=None,
     callback=None,
     warn=False,
 ):
@@ -127,6 +128,12 @@ def radi(
         residual's spectral range that the shifts so far damp least; at most one per
         ``stall_steps`` iterations).  Stiff modes need it: on the cylinder wake's Robin
         slits it halves the steps.  None or 0 switches it off.
+    resume : RiccatiResult, optional
+        A RADI result of the same equation (say at a looser ``tol``) to continue: its
+        residual factor and feedback are the iteration's state, so the steps taken
+        here extend its factor exactly as an uninterrupted run with the same shifts
+        would.  Iterations, factorizations, shifts and seconds of the result include
+        those of ``resume``; ``maxiter`` bounds the new steps.
     callback : callable, optional
         ``callback(iteration, rel_residual)`` after every step.
     warn : bool
@@ -172,19 +179,27 @@ def radi(
         raise ValueError("the constant term is zero (after projection): X = 0 solves it")
     target = tol * norm0
     K = np.zeros((n, g))
+    blocks, used, history = [], [], []
+    step = 0
+    if resume is not None:
+        _check_resume(resume, n, R.shape[1], g, beta, trans)
+        R, K, step = resume.W, resume.K * np.sqrt(beta), resume.iterations
+        blocks, used, history = [resume.Z], list(resume.shifts), list(resume.residuals)
+        factorizations0 -= resume.factorizations
+        start -= resume.seconds
     fixed = None
     if not isinstance(shifts, str):
         fixed = check_shifts(shifts)
     elif shifts not in ("hamiltonian", "projection"):
         raise ValueError(f"shifts must be 'hamiltonian', 'projection' or an array, got {shifts!r}")
-    blocks, used, history = [], [], []
-    res = norm0
-    step = 0
+    res = gram_norm(R)
     position = 0
-    trail, gap_at, span = [norm0], -np.inf, None
+    trail, gap_at, span = [res], -np.inf, None
     solve_seconds = shift_seconds = 0.0
     basis = pencil.project(R, trans=True)
-    while res > target and step < maxiter:
+    new_blocks = []
+    stop = step + maxiter
+    while res > target and step < stop:
         t = time.perf_counter()
         stalled = (
             fixed is None
@@ -204,7 +219,7 @@ def radi(
             shift = _next_shift(pencil, shifts, basis, R, K, G, trans)
         shift_seconds += time.perf_counter() - t
         t = time.perf_counter()
-        shift, V = _solve(pencil, shift, R, K, G, trans, first=step == 0)
+        shift, V = _solve(pencil, shift, R, K, G, trans, first=not K.any())
         a = shift.real
         c = np.sqrt(-2 * a)
         solve_seconds += time.perf_counter() - t
@@ -223,7 +238,8 @@ def radi(
             used.extend([shift, shift.conjugate()])
             step += 2
         blocks.append(block)
-        basis = np.hstack(blocks[-subspace_blocks:])
+        new_blocks = (new_blocks + [block])[-subspace_blocks:]
+        basis = np.hstack(new_blocks)
         res = gram_norm(R)
         trail.append(res)
         history.extend([res / norm0] * (2 if shift.imag else 1))
@@ -260,6 +276,24 @@ def radi(
             warn,
         )
     return result
+
+
+def _check_resume(resume, n, f, g, beta, trans):
+    """Raise ValueError unless ``resume`` is a RADI result of the same equation."""
+    if getattr(resume, "method", None) != "radi" or resume.W is None:
+        raise ValueError("resume must be a RiccatiResult of radi (with its residual factor W)")
+    same = (
+        resume.trans == trans
+        and np.isclose(resume.beta, beta, rtol=1e-14)
+        and resume.W.shape == (n, f)
+        and resume.K.shape == (n, g)
+    )
+    if not same:
+        raise ValueError(
+            f"resume solves another equation (trans={resume.trans}, beta={resume.beta}, W "
+            f"{resume.W.shape}, K {resume.K.shape}); expected trans={trans}, beta={beta}, W "
+            f"({n}, {f}), K ({n}, {g})"
+        )
 
 
 def _solve(pencil, shift, R, K, G, trans, *, first):

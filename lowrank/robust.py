@@ -188,7 +188,9 @@ class RiccatiPair:
         return float(self.sigma[0] ** 2) if self.sigma.size else 0.0
 
 
-def riccati_pair(pencil, B, C, *, gamma=np.inf, tol=1e-10, **options):
+def riccati_pair(
+    pencil, B, C, *, gamma=np.inf, tol=1e-10, filter_tol=None, resume=None, **options
+):
     """Solve the control and filter Riccati equations of the pair for ``gamma``.
 
     Parameters
@@ -199,7 +201,19 @@ def riccati_pair(pencil, B, C, *, gamma=np.inf, tol=1e-10, **options):
     gamma : float
         ``inf`` for LQG (``beta = 1``), else ``beta = 1 - gamma^-2`` (normalized H-inf).
     tol : float
-        Relative residual of both Riccati solves (RADI).
+        Relative residual of the control equation (RADI).
+    filter_tol : float, optional
+        Relative residual of the filter equation; default ``tol / 100``.  The filter's
+        constant term ``B B^T`` is dominated by stiff input directions (the Robin slits,
+        ``B ~ 1 / eps``), so its relative residual under-weights the unstable modes: on
+        the cylinder wake (level 2, l = 8, gamma = 5.5) the filter solution at 1e-10 was
+        not stabilizing (closed-loop eigenvalue 0.80 + 11.6i left in place), at 1e-11 it
+        was, and rho(X Y) moved by 3 % from 1e-10 to 1e-12 and by 6e-5 from 1e-12 to
+        1e-14.  The control equation has no such bias: rho(X Y) agreed to 1e-9 between
+        control residuals 1e-4 and 1e-12.
+    resume : RiccatiPair, optional
+        A pair for the same ``gamma`` solved to looser tolerances: each equation
+        continues from it (``radi(resume=...)``) if it has not reached its tolerance.
     **options
         Passed to `lowrank.radi.radi`.
 
@@ -208,8 +222,17 @@ def riccati_pair(pencil, B, C, *, gamma=np.inf, tol=1e-10, **options):
     RiccatiPair
     """
     beta = 1.0 if np.isinf(gamma) else _beta(gamma)
-    control = radi(pencil, B, C, beta=beta, trans=True, tol=tol, **options)
-    filt = radi(pencil, B, C, beta=beta, trans=False, tol=tol, **options)
+    filter_tol = tol / 100 if filter_tol is None else filter_tol
+    if resume is not None and resume.gamma != gamma:
+        raise ValueError(f"resume is the pair for gamma = {resume.gamma}, not {gamma}")
+
+    def solve(trans, tol, previous):
+        if previous is not None and previous.rel_residual <= tol:
+            return previous
+        return radi(pencil, B, C, beta=beta, trans=trans, tol=tol, resume=previous, **options)
+
+    control = solve(True, tol, resume and resume.control)
+    filt = solve(False, filter_tol, resume and resume.filter)
     S = control.Z.T @ pencil.apply_E(filt.Z)
     sigma = sla.svdvals(S) if S.size else np.zeros(0)
     logger.info(
@@ -249,13 +272,31 @@ class GammaResult:
     seconds: float = field(default=0.0)
 
 
-def optimal_gamma(pencil, B, C, *, rtol=1e-4, tol=1e-10, max_pairs=40, pairs=None, **options):
+def optimal_gamma(
+    pencil,
+    B,
+    C,
+    *,
+    rtol=1e-4,
+    tol=1e-10,
+    search_tol=None,
+    filter_tol=None,
+    max_pairs=40,
+    pairs=None,
+    **options,
+):
     r"""Find the optimal gamma of the normalized H-inf Riccati pair.
 
-    The root of :math:`f(\gamma) = \rho(X_\gamma Y_\gamma) / \gamma^2 - 1` by Brent's
-    method on a bracket grown geometrically (steps 2 %, 4 %, 8 %, ... of ``gamma - 1``)
-    from the McFarlane-Glover value of the LQG pair (``f > 0`` below the optimum, where
-    the central controller does not exist).
+    The root of :math:`f(\gamma) = \rho(X_\gamma Y_\gamma) / \gamma^2 - 1` (``f > 0``
+    below the optimum, where the central controller does not exist) by Brent's method.
+    The bracket comes from the fixed-point map :math:`\gamma \mapsto
+    \sqrt{\rho(X_\gamma Y_\gamma)}`, whose slope at the optimum is small (about 0.02 on
+    the cylinder wake): from the McFarlane-Glover value of the LQG pair, a step of 1.25
+    times the map's step plus ``rtol / 2`` usually crosses the root.  During the search
+    the control equations are solved to ``search_tol`` only (on the cylinder wake rho(X Y)
+    does not change below control residuals of 1e-4, see `riccati_pair`); the pair
+    returned is then continued to ``tol`` and must stay feasible, else the next feasible
+    gamma evaluated is refined.
 
     Parameters
     ----------
@@ -265,35 +306,59 @@ def optimal_gamma(pencil, B, C, *, rtol=1e-4, tol=1e-10, max_pairs=40, pairs=Non
     rtol : float
         Relative accuracy of gamma.
     tol : float
-        Relative residual of the Riccati solves.
+        Relative residual of the control equation of the returned pair.
+    search_tol : float, optional
+        Relative residual of the control equations during the search; default
+        ``rtol / 100`` (not below ``tol``).
+    filter_tol : float, optional
+        Relative residual of every filter equation (default ``tol / 100``, see
+        `riccati_pair`).
     max_pairs : int
         Maximal number of Riccati pairs (bracketing and Brent together).
     pairs : MutableMapping, optional
-        Memo of solved pairs keyed by gamma (``inf`` for LQG), read and extended; pass a
-        disk-backed mapping to keep the Riccati factors across runs.
+        Memo of solved pairs keyed by gamma (``inf`` for LQG), read and extended (a pair
+        is refined in place when tighter tolerances are asked); pass a disk-backed
+        mapping to keep the Riccati factors across runs.
     **options
         Passed to `lowrank.radi.radi`.
 
     Returns
     -------
     GammaResult
+        ``pair`` solved to ``tol``; ``lqg`` to ``search_tol``.
     """
     if not 0 < rtol < 1:
         raise ValueError(f"rtol must lie in (0, 1), got {rtol}")
     start = time.perf_counter()
+    filter_tol = tol / 100 if filter_tol is None else filter_tol
+    search_tol = max(rtol / 100 if search_tol is None else search_tol, tol)
     pairs = {} if pairs is None else pairs
     evaluated = {}
 
-    def pair(gamma):
-        if gamma not in evaluated:
-            if len(evaluated) >= max_pairs:
-                raise np.linalg.LinAlgError(
-                    f"optimal_gamma: {max_pairs} Riccati pairs did not bracket/resolve gamma; "
-                    f"evaluated {sorted((g, p.rho) for g, p in evaluated.items())}"
-                )
-            if gamma not in pairs:
-                pairs[gamma] = riccati_pair(pencil, B, C, gamma=gamma, tol=tol, **options)
-            evaluated[gamma] = pairs[gamma]
+    def pair(gamma, control_tol=search_tol):
+        stored = pairs.get(gamma)
+        if gamma not in evaluated and len(evaluated) >= max_pairs:
+            raise np.linalg.LinAlgError(
+                f"optimal_gamma: {max_pairs} Riccati pairs did not bracket/resolve gamma; "
+                f"evaluated {sorted((g, p.rho) for g, p in evaluated.items())}"
+            )
+        good = (
+            stored is not None
+            and stored.control.rel_residual <= control_tol
+            and stored.filter.rel_residual <= filter_tol
+        )
+        if not good:
+            pairs[gamma] = riccati_pair(
+                pencil,
+                B,
+                C,
+                gamma=gamma,
+                tol=control_tol,
+                filter_tol=filter_tol,
+                resume=stored,
+                **options,
+            )
+        evaluated[gamma] = pairs[gamma]
         return evaluated[gamma]
 
     def excess(gamma):
@@ -302,27 +367,41 @@ def optimal_gamma(pencil, B, C, *, rtol=1e-4, tol=1e-10, max_pairs=40, pairs=Non
     lqg = pair(np.inf)
     gamma_mg = float(np.sqrt(1.0 + lqg.rho))
 
-    # Bracket the root next to gamma_mg (the optimum is close to it), widening the step
-    # geometrically; every evaluated gamma narrows the bracket.
-    low = high = gamma_mg
-    step = 1.02
-    if excess(gamma_mg) > 0:
-        while excess(high) > 0:
-            low, high, step = high, 1.0 + (high - 1.0) * step, step**2
+    # Cross the root along the fixed-point steps; every evaluation narrows the bracket.
+    low = high = gamma = gamma_mg
+    while True:
+        feasible = excess(gamma) <= 0
+        if feasible:
+            high = gamma
+        else:
+            low = gamma
+        if low < high:
+            break
+        step = np.sqrt(pair(gamma).rho) - gamma
+        trial = gamma + 1.25 * step + np.copysign(rtol * gamma / 2, step)
+        gamma = trial if trial > 1 else (1 + gamma) / 2
+    if high - low > rtol * low / 4:
+        root = brentq(excess, low, high, xtol=rtol * low / 4, rtol=4 * np.finfo(float).eps)
     else:
-        while excess(low) <= 0:
-            high, low, step = low, 1.0 + (low - 1.0) / step, step**2
-    gamma = brentq(excess, low, high, xtol=rtol * low / 4, rtol=4 * np.finfo(float).eps)
-    # Keep the side where the central controller exists (rho < gamma^2).
-    feasible = [g for g, p in evaluated.items() if gamma <= g < np.inf and p.rho < g**2]
-    gamma = min(feasible)
+        root = low
+    # Keep the side where the central controller exists (rho < gamma^2), at tol.
+    candidates = sorted(g for g, p in evaluated.items() if root <= g < np.inf and p.rho < g**2)
+    for gamma in candidates:
+        best = pair(gamma, tol)
+        if best.rho < gamma**2:
+            break
+    else:
+        raise np.linalg.LinAlgError(
+            f"optimal_gamma: no gamma feasible at search_tol {search_tol:.1e} stays feasible "
+            f"at tol {tol:.1e} (evaluated {candidates}); lower search_tol"
+        )
     logger.info(
         "optimal gamma %.6g (McFarlane-Glover %.6g), %d pairs", gamma, gamma_mg, len(evaluated)
     )
     return GammaResult(
         gamma=gamma,
         gamma_mg=gamma_mg,
-        pair=evaluated[gamma],
+        pair=best,
         lqg=lqg,
         evaluations=tuple(sorted((g, p.rho) for g, p in evaluated.items())),
         seconds=time.perf_counter() - start,

@@ -153,3 +153,30 @@ def test_inputs_not_modified():
     B0, C0 = B.copy(), C.copy()
     radi(pencil, B, C, trans=True)
     assert np.array_equal(B, B0) and np.array_equal(C, C0)
+
+
+@pytest.mark.parametrize("trans", [False, True])
+def test_resume_continues_a_loose_solve(trans):
+    pencil, A, E, Theta, B, C, J = saddle_problem(150, 30, m=2, p=3, unstable=2.6)
+    fixed = [-1.0, -4.0 + 3.0j, -9.0, -20.0 + 15.0j, -45.0, -100.0]
+    loose = radi(pencil, B, C, beta=0.7, trans=trans, tol=1e-4, shifts=fixed)
+    tight = radi(
+        pencil, B, C, beta=0.7, trans=trans, tol=1e-11, shifts="hamiltonian", resume=loose
+    )
+    Ar, Er, Br, Cr = reduced(A, E, Theta, B, C)
+    X = lift(Theta, dense_care(Ar, Er, Br, Cr, 0.7, trans))
+    assert tight.converged and rel_err(tight.Z @ tight.Z.T, X) <= 1e-8
+    assert np.array_equal(tight.Z[:, : loose.Z.shape[1]], loose.Z)
+    assert tight.iterations > loose.iterations and len(tight.residuals) == tight.iterations
+    assert np.array_equal(tight.shifts[: len(loose.shifts)], loose.shifts)
+    # with the same (fixed, cyclic) shifts a resumed run is the uninterrupted one
+    whole = radi(pencil, B, C, beta=0.7, trans=trans, tol=1e-8, shifts=fixed, maxiter=400)
+    position = int(np.sum(loose.shifts.imag >= 0))  # shifts used, a complex pair once
+    rolled = np.roll(fixed, -position)
+    cont = radi(
+        pencil, B, C, beta=0.7, trans=trans, tol=1e-8, shifts=rolled, resume=loose, maxiter=400
+    )
+    assert cont.iterations == whole.iterations
+    assert rel_err(cont.Z @ cont.Z.T, whole.Z @ whole.Z.T) <= 1e-12
+    with pytest.raises(ValueError, match="another equation"):
+        radi(pencil, B, C, beta=0.5, trans=trans, resume=loose)

@@ -61,6 +61,20 @@ def test_gamma_matches_dense(plant, gamma_result):
     assert gamma_result.pair.rho < gamma_result.gamma**2
 
 
+def test_gamma_search_loose_then_refined(plant):
+    A, B, C, pencil = plant
+    dense = brentq(lambda g: dense_rho(A, B, C, g) / g**2 - 1, 1.001, 100, xtol=1e-12)
+    memo = {}
+    result = optimal_gamma(pencil, B, C, rtol=1e-4, pairs=memo)
+    assert dense <= result.gamma <= dense * (1 + 1e-4)
+    # the search pairs are loose, the returned one is refined (also in the memo)
+    assert result.lqg.control.rel_residual > 1e-10
+    assert result.pair.control.rel_residual <= 1e-10 and result.pair.filter.rel_residual <= 1e-12
+    assert memo[result.gamma] is result.pair and result.pair.rho < result.gamma**2
+    # the fixed-point bracket: LQG, gamma_MG, one trial and few Brent steps
+    assert len(result.evaluations) <= 6
+
+
 def dense_central(A, B, C, gamma):
     beta = 1 - gamma**-2
     X, Y = dense_pair(A, B, C, beta)
