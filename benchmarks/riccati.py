@@ -13,7 +13,11 @@ equation and method the JSON record {"equation", "method", "n", "rank", "iterati
 ``--gamma-factor`` times the McFarlane-Glover value sqrt(1 + rho(X Y)) of the LQG pair
 (rho(X Y) = sigma_max(Zc^T E Zo)^2).  RADI and Newton-ADI are compared in the relative
 Frobenius norm of Z Z^T, computed from the factors.  ``rel_residual`` is recomputed from
-the factor (projected residual, thin QR), not taken from the solver.
+the factor (projected residual, thin QR), not taken from the solver.  Filters are solved
+to ``--filter-tol`` (default ``tol / 100``: their relative residual under-weights the
+unstable modes, see `lowrank.robust.riccati_pair`), and every solution's closed loop is
+checked at the open-loop unstable eigenvalues (``closed_loop_rightmost``,
+``stabilizing``): a small residual alone does not make a solution the stabilizing one.
 
 Every solve runs in a forked child process so that ``peak_mem_mb`` (the child's maximal
 resident set, which includes the model it inherits) is per solve; BLAS runs with one
@@ -36,6 +40,8 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from lowrank import SaddlePointPencil, factored_norm, newton_adi, radi, riccati_residual
+from lowrank.eigs import rightmost_eigenvalues
+from lowrank.pencils import LowRankUpdate
 
 
 def load_external(nu):
@@ -59,7 +65,7 @@ def load_cylinder(level):
 
 def _solve(args):
     """Child process: build the pencil, solve one equation, return numbers and factor."""
-    (E, A, J, B, C, method, beta, trans, tol, cache_size) = args
+    (E, A, J, B, C, method, beta, trans, tol, cache_size, check_shifts) = args
     with threadpool_limits(1):
         t0 = time.perf_counter()
         # every shift is used once (RADI) or a few times in a row (ADI with SMW), so a
@@ -76,6 +82,7 @@ def _solve(args):
         # the independent check (thin QR of n x (2 rank + p)) can need more memory than
         # the solve itself: reported separately
         rel = riccati_residual(pencil, result.Z, B, C, beta=beta, trans=trans)
+        rightmost = closed_loop_rightmost(pencil, B, C, result, check_shifts)
     peak_check = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     record = {
         "n": int(pencil.n),
@@ -88,11 +95,26 @@ def _solve(args):
         "setup_seconds": setup,
         "peak_mem_mb": peak,
         "peak_mem_with_check_mb": peak_check,
+        "closed_loop_rightmost": [rightmost.real, rightmost.imag],
+        "stabilizing": bool(rightmost.real < 0),
     }
     if method != "radi":
         record["inner_iterations"] = list(result.inner_iterations)
         record["step_sizes"] = list(result.step_sizes)
     return record, result.Z
+
+
+def closed_loop_rightmost(pencil, B, C, result, shifts):
+    """Rightmost eigenvalue of the closed loop near ``shifts`` (the open-loop unstable ones).
+
+    Control ``A - beta B K^T``, filter ``A - beta K C``: a residual says nothing about
+    whether the solution is the stabilizing one, this does.
+    """
+    beta = result.beta
+    U, V = (beta * B, result.K) if result.trans else (beta * result.K, C.T)
+    loop = LowRankUpdate(pencil, U, V)
+    found = rightmost_eigenvalues(loop, k=3, shifts=shifts, return_eigenvectors=False)
+    return complex(found.eigenvalues[0])
 
 
 def run_one(pool_ctx, payload):
@@ -112,7 +134,13 @@ def main(argv=None):
     parser.add_argument("--model", choices=["external", "cylinder"], default="external")
     parser.add_argument("--level", type=int, default=2, help="mesh level (--model cylinder)")
     parser.add_argument("--nu", type=float, default=1e-3, help="viscosity (--model external)")
-    parser.add_argument("--tol", type=float, default=1e-10)
+    parser.add_argument("--tol", type=float, default=1e-10, help="control equations")
+    parser.add_argument(
+        "--filter-tol",
+        type=float,
+        default=None,
+        help="filter equations (default tol / 100: see lowrank.robust.riccati_pair)",
+    )
     parser.add_argument("--gamma-factor", type=float, default=1.1)
     parser.add_argument(
         "--methods", nargs="+", default=["radi", "newton-adi"], choices=["radi", "newton-adi"]
@@ -120,6 +148,7 @@ def main(argv=None):
     parser.add_argument("--cache-size", type=int, default=2, help="factorizations kept")
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args(argv)
+    args.filter_tol = args.tol / 100 if args.filter_tol is None else args.filter_tol
     out = args.out or Path("results") / f"riccati_{args.model}.json"
 
     t0 = time.perf_counter()
@@ -134,9 +163,28 @@ def main(argv=None):
     )
     print("BLAS threads limited to 1 in the solves; each solve in its own process", flush=True)
     ctx = mp.get_context("fork")
+    t0 = time.perf_counter()
+    with threadpool_limits(1):
+        found = rightmost_eigenvalues(
+            SaddlePointPencil(E, A, J), k=3, shifts=(0.0, 5j, 10j, 15j), return_eigenvectors=False
+        )
+    unstable = [complex(lam) for lam in found.eigenvalues if lam.real > 0]
+    check_shifts = (0.0, *unstable)
+    print(
+        f"open-loop unstable eigenvalues {np.round(unstable, 4)} ({time.perf_counter() - t0:.1f}"
+        " s): each solution's closed loop is checked there",
+        flush=True,
+    )
 
     records, factors = [], {}
-    summary = {"model": args.model, "info": info, "tol": args.tol, "equations": records}
+    summary = {
+        "model": args.model,
+        "info": info,
+        "tol": args.tol,
+        "filter_tol": args.filter_tol,
+        "open_loop_unstable": [[lam.real, lam.imag] for lam in unstable],
+        "equations": records,
+    }
 
     def write():
         out.parent.mkdir(parents=True, exist_ok=True)
@@ -144,9 +192,9 @@ def main(argv=None):
 
     def solve(name, beta, trans):
         for method in args.methods:
-            record, Z = run_one(
-                ctx, (E, A, J, B, C, method, beta, trans, args.tol, args.cache_size)
-            )
+            tol = args.tol if trans else args.filter_tol
+            payload = (E, A, J, B, C, method, beta, trans, tol, args.cache_size, check_shifts)
+            record, Z = run_one(ctx, payload)
             record = {"equation": name, "method": method, "beta": beta, **record}
             records.append(record)
             factors[name, method] = Z
@@ -154,7 +202,8 @@ def main(argv=None):
                 f"{name:14s} {method:10s} n={record['n']} rank={record['rank']:4d} "
                 f"it={record['iterations']:3d} fact={record['factorizations']:3d} "
                 f"res={record['rel_residual']:.2e} {record['seconds']:7.2f} s "
-                f"{record['peak_mem_mb']:7.0f} MB",
+                f"{record['peak_mem_mb']:7.0f} MB  closed loop "
+                f"{complex(*record['closed_loop_rightmost']):.4f}",
                 flush=True,
             )
             write()  # partial results survive an interrupted run

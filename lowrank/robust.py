@@ -282,6 +282,7 @@ def optimal_gamma(
     search_tol=None,
     filter_tol=None,
     max_pairs=40,
+    fixed_point_steps=6,
     pairs=None,
     **options,
 ):
@@ -289,10 +290,14 @@ def optimal_gamma(
 
     The root of :math:`f(\gamma) = \rho(X_\gamma Y_\gamma) / \gamma^2 - 1` (``f > 0``
     below the optimum, where the central controller does not exist) by Brent's method.
-    The bracket comes from the fixed-point map :math:`\gamma \mapsto
-    \sqrt{\rho(X_\gamma Y_\gamma)}`, whose slope at the optimum is small (about 0.02 on
-    the cylinder wake): from the McFarlane-Glover value of the LQG pair, a step of 1.25
-    times the map's step plus ``rtol / 2`` usually crosses the root.  During the search
+    The optimum is the fixed point of :math:`\gamma \mapsto \sqrt{\rho(X_\gamma
+    Y_\gamma)}`, a map with a small slope (on the cylinder wake its first step from the
+    McFarlane-Glover value landed within 1e-5 of the optimum): each evaluation, starting
+    at the McFarlane-Glover value, is the map's value moved by ``rtol / 4`` to the side of
+    the root that the bracket still lacks (from the second evaluation on, the secant
+    root of :math:`\sqrt{\rho} - \gamma` replaces the map's value), so two or three
+    pairs after the LQG pair usually bracket the optimum to ``rtol``; Brent's method
+    finishes otherwise.  During the search
     the control equations are solved to ``search_tol`` only (on the cylinder wake rho(X Y)
     does not change below control residuals of 1e-4, see `riccati_pair`); the pair
     returned is then continued to ``tol`` and must stay feasible, else the next feasible
@@ -315,6 +320,8 @@ def optimal_gamma(
         `riccati_pair`).
     max_pairs : int
         Maximal number of Riccati pairs (bracketing and Brent together).
+    fixed_point_steps : int
+        Maximal number of fixed-point evaluations before Brent's method.
     pairs : MutableMapping, optional
         Memo of solved pairs keyed by gamma (``inf`` for LQG), read and extended (a pair
         is refined in place when tighter tolerances are asked); pass a disk-backed
@@ -367,23 +374,36 @@ def optimal_gamma(
     lqg = pair(np.inf)
     gamma_mg = float(np.sqrt(1.0 + lqg.rho))
 
-    # Cross the root along the fixed-point steps; every evaluation narrows the bracket.
-    low = high = gamma = gamma_mg
-    while True:
-        feasible = excess(gamma) <= 0
-        if feasible:
+    # Fixed-point estimates sqrt(rho), each pushed by a quarter of the tolerance to the
+    # side of the root the bracket still lacks; Brent if that has not closed it.
+    low, high, gamma = 1.0, np.inf, gamma_mg
+    margin = rtol / 4
+    steps = []  # (gamma, sqrt(rho) - gamma)
+    for _ in range(fixed_point_steps):
+        if excess(gamma) <= 0:
             high = gamma
         else:
             low = gamma
-        if low < high:
+        if high - low <= rtol * low:
             break
-        step = np.sqrt(pair(gamma).rho) - gamma
-        trial = gamma + 1.25 * step + np.copysign(rtol * gamma / 2, step)
-        gamma = trial if trial > 1 else (1 + gamma) / 2
-    if high - low > rtol * low / 4:
+        steps.append((gamma, np.sqrt(pair(gamma).rho) - gamma))
+        estimate = gamma + steps[-1][1]
+        if len(steps) > 1 and steps[-1][1] != steps[-2][1]:  # secant on sqrt(rho) - gamma
+            (g0, f0), (g1, f1) = steps[-2:]
+            estimate = g1 - f1 * (g1 - g0) / (f1 - f0)
+        side = 1.0 if high == np.inf or (low > 1.0 and gamma == low) else -1.0
+        trial = estimate * (1 + side * margin)
+        if not low < trial < high:  # a poor estimate: bisect, or grow the bracket
+            trial = (low + high) / 2 if high < np.inf else 1 + 2 * (low - 1)
+        gamma = trial
+    if high == np.inf or low == 1.0:
+        raise np.linalg.LinAlgError(
+            f"optimal_gamma: {fixed_point_steps} fixed-point steps did not bracket gamma; "
+            f"evaluated {sorted((g, p.rho) for g, p in evaluated.items())}"
+        )
+    root = low
+    if high - low > rtol * low:
         root = brentq(excess, low, high, xtol=rtol * low / 4, rtol=4 * np.finfo(float).eps)
-    else:
-        root = low
     # Keep the side where the central controller exists (rho < gamma^2), at tol.
     candidates = sorted(g for g, p in evaluated.items() if root <= g < np.inf and p.rho < g**2)
     for gamma in candidates:

@@ -71,8 +71,8 @@ def test_gamma_search_loose_then_refined(plant):
     assert result.lqg.control.rel_residual > 1e-10
     assert result.pair.control.rel_residual <= 1e-10 and result.pair.filter.rel_residual <= 1e-12
     assert memo[result.gamma] is result.pair and result.pair.rho < result.gamma**2
-    # the fixed-point bracket: LQG, gamma_MG, one trial and few Brent steps
-    assert len(result.evaluations) <= 6
+    # secant steps bracket it: LQG, gamma_MG and three more (Brent from 2 % steps took 6)
+    assert len(result.evaluations) <= 5
 
 
 def dense_central(A, B, C, gamma):
