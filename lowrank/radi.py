@@ -126,8 +126,11 @@ def radi(
         Adaptive shifts only: when the residual has not halved over this many
         iterations, the next shift is `lowrank.shifts.gap_shift` (a real shift in the
         residual's spectral range that the shifts so far damp least; at most one per
-        ``stall_steps`` iterations).  Stiff modes need it: on the cylinder wake's Robin
-        slits it halves the steps.  None or 0 switches it off.
+        ``stall_steps + 1`` iterations).  Stiff modes need it: on the cylinder wake's
+        Robin slits it took the control equations from 150-360 steps to 130-165
+        (levels 0-2).  ``stall_steps=2`` saved another 12 % of the factorizations there
+        but let the kept residual drift from the true one on a small unstable
+        saddle-point test (3e-8 against 1e-12).  None or 0 switches it off.
     resume : RiccatiResult, optional
         A RADI result of the same equation (say at a looser ``tol``) to continue: its
         residual factor and feedback are the iteration's state, so the steps taken
@@ -195,7 +198,8 @@ def radi(
     res = gram_norm(R)
     position = 0
     trail, gap_at, span = [res], -np.inf, None
-    solve_seconds = shift_seconds = 0.0
+    earlier = resume.timings if resume is not None else {}
+    solve_seconds, shift_seconds = earlier.get("solve", 0.0), earlier.get("shifts", 0.0)
     basis = pencil.project(R, trans=True)
     new_blocks = []
     stop = step + maxiter
