@@ -105,7 +105,7 @@ def _solve(args):
 
 
 def closed_loop_rightmost(pencil, B, C, result, shifts):
-    """Rightmost eigenvalue of the closed loop near ``shifts`` (the open-loop unstable ones).
+    """Rightmost eigenvalue of the closed loop near ``shifts`` (next to the unstable ones).
 
     Control ``A - beta B K^T``, filter ``A - beta K C``: a residual says nothing about
     whether the solution is the stabilizing one, this does.
@@ -169,7 +169,9 @@ def main(argv=None):
             SaddlePointPencil(E, A, J), k=3, shifts=(0.0, 5j, 10j, 15j), return_eigenvectors=False
         )
     unstable = [complex(lam) for lam in found.eigenvalues if lam.real > 0]
-    check_shifts = (0.0, *unstable)
+    # next to (not on) the open-loop eigenvalues: the closed-loop solves go through the
+    # open-loop factorization, singular on them
+    check_shifts = (0.0, *(lam + 1.0 for lam in unstable))
     print(
         f"open-loop unstable eigenvalues {np.round(unstable, 4)} ({time.perf_counter() - t0:.1f}"
         " s): each solution's closed loop is checked there",
