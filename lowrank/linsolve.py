@@ -460,6 +460,9 @@ class ConvergenceError(results.ConvergenceError):
         super().__init__(message, partial)
         self.residual = residual
 
+    def __reduce__(self):
+        return type(self), (self.args[0], self.result, self.residual)
+
     @property
     def partial(self):
         """The iterate reached."""

@@ -117,6 +117,11 @@ class ConvergenceError(np.linalg.LinAlgError):
         super().__init__(message)
         self.result = result
 
+    def __reduce__(self):
+        # picklable with its result, so that it reaches the parent of a worker process
+        # (the default pickles only the message, and unpickling then fails in the parent)
+        return type(self), (self.args[0], self.result)
+
 
 class ConvergenceWarning(RuntimeWarning):
     """Issued instead of ConvergenceError when the caller asks for ``warn=True``."""

@@ -1,5 +1,7 @@
 """RADI against dense Riccati solvers, on ODE and saddle-point pencils."""
 
+import pickle
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
@@ -144,6 +146,9 @@ def test_not_converged_raises_with_partial_result_or_warns():
     with pytest.raises(ConvergenceError) as info:
         radi(pencil, B, C, tol=1e-14, maxiter=2)
     assert not info.value.result.converged and info.value.result.Z.shape[1] > 0
+    # it crosses process boundaries (worker pools) with its partial result
+    again = pickle.loads(pickle.dumps(info.value))
+    assert str(again) == str(info.value) and np.array_equal(again.result.Z, info.value.result.Z)
     with pytest.warns(ConvergenceWarning):
         radi(pencil, B, C, tol=1e-14, maxiter=2, warn=True)
 
