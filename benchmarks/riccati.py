@@ -39,7 +39,14 @@ from pathlib import Path
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from lowrank import SaddlePointPencil, factored_norm, newton_adi, radi, riccati_residual
+from lowrank import (
+    ConvergenceError,
+    SaddlePointPencil,
+    factored_norm,
+    newton_adi,
+    radi,
+    riccati_residual,
+)
 from lowrank.eigs import rightmost_eigenvalues
 from lowrank.pencils import LowRankUpdate
 
@@ -196,7 +203,13 @@ def main(argv=None):
         for method in args.methods:
             tol = args.tol if trans else args.filter_tol
             payload = (E, A, J, B, C, method, beta, trans, tol, args.cache_size, check_shifts)
-            record, Z = run_one(ctx, payload)
+            try:
+                record, Z = run_one(ctx, payload)
+            except ConvergenceError as err:  # recorded, the other solves still run
+                records.append({"equation": name, "method": method, "error": str(err)})
+                print(f"{name:14s} {method:10s} FAILED: {err}", flush=True)
+                write()
+                continue
             record = {"equation": name, "method": method, "beta": beta, **record}
             records.append(record)
             factors[name, method] = Z
@@ -212,7 +225,10 @@ def main(argv=None):
 
     solve("lqg_control", 1.0, True)
     solve("lqg_filter", 1.0, False)
-    ref = args.methods[0]
+    solved = [m for m in args.methods if {("lqg_control", m), ("lqg_filter", m)} <= factors.keys()]
+    if not solved:
+        raise SystemExit("no method solved both LQG equations: no gamma for the H-inf pair")
+    ref = solved[0]
     Zc, Zo = factors["lqg_control", ref], factors["lqg_filter", ref]
     sigma = np.linalg.svd(Zc.T @ (E @ Zo), compute_uv=False)
     gamma_mg = float(np.sqrt(1 + sigma[0] ** 2))
@@ -230,6 +246,8 @@ def main(argv=None):
     agreement = {}
     if len(args.methods) == 2:
         for name in ("lqg_control", "lqg_filter", "hinf_control", "hinf_filter"):
+            if (name, "newton-adi") not in factors or (name, "radi") not in factors:
+                continue
             d = factor_distance(factors[name, "newton-adi"], factors[name, "radi"])
             agreement[name] = d
             print(f"{name:14s} ||Zr Zr^T - Zn Zn^T||_F / ||Zr Zr^T||_F = {d:.2e}")
