@@ -178,16 +178,12 @@ def table1_row(
 
     t = time.perf_counter()
     gamma_K = gamma_factor * gamma.gamma
+    stored = pairs.get(gamma_K)
     pair = riccati_pair(
-        pencil,
-        B,
-        C,
-        gamma=gamma_K,
-        tol=riccati_tol,
-        resume=pairs.get(gamma_K),
-        maxiter=riccati_maxiter,
+        pencil, B, C, gamma=gamma_K, tol=riccati_tol, resume=stored, maxiter=riccati_maxiter
     )
-    pairs[gamma_K] = pair
+    if pair is not stored:
+        pairs[gamma_K] = pair
     K = central_controller(pencil, B, C, pair)
     loop = closed_loop_eigenvalues(exact_pencil, B, C, K, k=4, shifts=(0.0, 0.5 + 11j))
     stage("controller", t)

@@ -182,12 +182,12 @@ def radi(
         raise ValueError("the constant term is zero (after projection): X = 0 solves it")
     target = tol * norm0
     K = np.zeros((n, g))
-    blocks, used, history = [], [], []
+    head, blocks, used, history = [], [], [], []  # head: the factor of ``resume``
     step = 0
     if resume is not None:
         _check_resume(resume, n, R.shape[1], g, beta, trans)
         R, K, step = resume.W, resume.K * np.sqrt(beta), resume.iterations
-        blocks, used, history = [resume.Z], list(resume.shifts), list(resume.residuals)
+        head, used, history = [resume.Z], list(resume.shifts), list(resume.residuals)
         factorizations0 -= resume.factorizations
         start -= resume.seconds
     fixed = None
@@ -201,7 +201,6 @@ def radi(
     earlier = resume.timings if resume is not None else {}
     solve_seconds, shift_seconds = earlier.get("solve", 0.0), earlier.get("shifts", 0.0)
     basis = pencil.project(R, trans=True)
-    new_blocks = []
     stop = step + maxiter
     while res > target and step < stop:
         t = time.perf_counter()
@@ -223,7 +222,7 @@ def radi(
             shift = _next_shift(pencil, shifts, basis, R, K, G, trans)
         shift_seconds += time.perf_counter() - t
         t = time.perf_counter()
-        shift, V = _solve(pencil, shift, R, K, G, trans, first=not K.any())
+        shift, V = _solve(pencil, shift, R, K, G, trans, first=not (head or blocks))
         a = shift.real
         c = np.sqrt(-2 * a)
         solve_seconds += time.perf_counter() - t
@@ -242,8 +241,7 @@ def radi(
             used.extend([shift, shift.conjugate()])
             step += 2
         blocks.append(block)
-        new_blocks = (new_blocks + [block])[-subspace_blocks:]
-        basis = np.hstack(new_blocks)
+        basis = np.hstack(blocks[-subspace_blocks:])
         res = gram_norm(R)
         trail.append(res)
         history.extend([res / norm0] * (2 if shift.imag else 1))
@@ -256,7 +254,7 @@ def radi(
         )
         if callback is not None:
             callback(step, res / norm0)
-    Z = np.hstack(blocks) if blocks else np.zeros((n, 0))
+    Z = np.hstack(head + blocks) if head or blocks else np.zeros((n, 0))
     result = RiccatiResult(
         Z=Z,
         K=K / np.sqrt(beta),

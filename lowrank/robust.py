@@ -212,8 +212,9 @@ def riccati_pair(
         1e-14.  The control equation has no such bias: rho(X Y) agreed to 1e-9 between
         control residuals 1e-4 and 1e-12.
     resume : RiccatiPair, optional
-        A pair for the same ``gamma`` solved to looser tolerances: each equation
-        continues from it (``radi(resume=...)``) if it has not reached its tolerance.
+        A pair for the same ``gamma``: each equation that has not reached its tolerance
+        continues from it (``radi(resume=...)``); ``resume`` itself is returned if both
+        have.
     **options
         Passed to `lowrank.radi.radi`.
 
@@ -233,6 +234,8 @@ def riccati_pair(
 
     control = solve(True, tol, resume and resume.control)
     filt = solve(False, filter_tol, resume and resume.filter)
+    if resume is not None and control is resume.control and filt is resume.filter:
+        return resume
     S = control.Z.T @ pencil.apply_E(filt.Z)
     sigma = sla.svdvals(S) if S.size else np.zeros(0)
     logger.info(
@@ -297,11 +300,10 @@ def optimal_gamma(
     the root that the bracket still lacks (from the second evaluation on, the secant
     root of :math:`\sqrt{\rho} - \gamma` replaces the map's value), so two or three
     pairs after the LQG pair usually bracket the optimum to ``rtol``; Brent's method
-    finishes otherwise.  During the search
-    the control equations are solved to ``search_tol`` only (on the cylinder wake rho(X Y)
-    does not change below control residuals of 1e-4, see `riccati_pair`); the pair
-    returned is then continued to ``tol`` and must stay feasible, else the next feasible
-    gamma evaluated is refined.
+    finishes otherwise.  During the search the control equations are solved to
+    ``search_tol`` only (on the cylinder wake rho(X Y) does not change below control
+    residuals of 1e-4, see `riccati_pair`); the pair returned is then continued to
+    ``tol`` and must stay feasible, else the next feasible gamma evaluated is refined.
 
     Parameters
     ----------
@@ -343,30 +345,28 @@ def optimal_gamma(
     evaluated = {}
 
     def pair(gamma, control_tol=search_tol):
-        stored = pairs.get(gamma)
-        if gamma not in evaluated and len(evaluated) >= max_pairs:
-            raise np.linalg.LinAlgError(
-                f"optimal_gamma: {max_pairs} Riccati pairs did not bracket/resolve gamma; "
-                f"evaluated {sorted((g, p.rho) for g, p in evaluated.items())}"
-            )
-        good = (
-            stored is not None
-            and stored.control.rel_residual <= control_tol
-            and stored.filter.rel_residual <= filter_tol
+        known = evaluated.get(gamma)
+        if known is None:
+            if len(evaluated) >= max_pairs:
+                raise np.linalg.LinAlgError(
+                    f"optimal_gamma: {max_pairs} Riccati pairs did not bracket/resolve gamma; "
+                    f"evaluated {sorted((g, p.rho) for g, p in evaluated.items())}"
+                )
+            known = pairs.get(gamma)
+        solved = riccati_pair(
+            pencil,
+            B,
+            C,
+            gamma=gamma,
+            tol=control_tol,
+            filter_tol=filter_tol,
+            resume=known,
+            **options,
         )
-        if not good:
-            pairs[gamma] = riccati_pair(
-                pencil,
-                B,
-                C,
-                gamma=gamma,
-                tol=control_tol,
-                filter_tol=filter_tol,
-                resume=stored,
-                **options,
-            )
-        evaluated[gamma] = pairs[gamma]
-        return evaluated[gamma]
+        if solved is not known:
+            pairs[gamma] = solved
+        evaluated[gamma] = solved
+        return solved
 
     def excess(gamma):
         return pair(gamma).rho / gamma**2 - 1.0
@@ -391,7 +391,7 @@ def optimal_gamma(
         if len(steps) > 1 and steps[-1][1] != steps[-2][1]:  # secant on sqrt(rho) - gamma
             (g0, f0), (g1, f1) = steps[-2:]
             estimate = g1 - f1 * (g1 - g0) / (f1 - f0)
-        side = 1.0 if high == np.inf or (low > 1.0 and gamma == low) else -1.0
+        side = 1.0 if gamma == low else -1.0  # towards the side not yet evaluated
         trial = estimate * (1 + side * margin)
         if not low < trial < high:  # a poor estimate: bisect, or grow the bracket
             trial = (low + high) / 2 if high < np.inf else 1 + 2 * (low - 1)
