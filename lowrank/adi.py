@@ -125,7 +125,8 @@ def _lradi(
 
     Stops when the residual norm is <= max(tol * norm0, atol); ``norm0`` defaults to
     ``||W0^T W0||_F``.  With ``diverge``, also stops (unconverged) once the residual
-    exceeds ``diverge`` times its initial norm (an unstable pencil).
+    exceeds ``diverge`` times the smallest one so far (an unstable pencil: the stable
+    part converges first, then the unstable mode grows back).
     """
     start = time.perf_counter()
     factorizations0 = pencil.factorizations
@@ -143,7 +144,7 @@ def _lradi(
     target = max(tol * norm0, atol)
     blocks, used, history = [], [], []
     res = gram_norm(W)
-    history_start = res
+    smallest = res
     solve_seconds = shift_seconds = 0.0
     position, batch_start, step = 0, 0, 0
     while res > target and step < maxiter:
@@ -188,7 +189,8 @@ def _lradi(
         )
         if callback is not None:
             callback(step, res / norm0)
-        if diverge is not None and not res <= diverge * history_start:
+        smallest = min(smallest, res)
+        if diverge is not None and not res <= diverge * smallest:
             break
     Z = np.hstack(blocks) if blocks else np.zeros((n, 0))
     result = LyapunovResult(

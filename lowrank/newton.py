@@ -27,6 +27,13 @@ the iterate a Gram factor).  At t = 1 the residual is ``W W^T - dK dK^T`` for fr
 The iteration needs a stabilizing initial feedback; by default it takes it from a RADI
 run to a loose tolerance (RADI needs none), from the Bernoulli equation on the unstable
 eigenspace (`bernoulli_feedback`, ``K0='bernoulli'``), or the caller passes ``K0``.
+A feedback that does not stabilize shows as an inner ADI that does not converge or a
+line-search step below ``1e-3`` (from a stabilizing iterate the step reduces the
+residual); the RADI start is then continued to a tighter tolerance and Newton restarts
+from it.  This matters where the residual under-weights the unstable modes: on the
+cylinder wake's filter equation (Robin slits, ``B ~ 1/eps``) a RADI iterate at
+relative residual 1e-4 gave a first Newton step at 6e-11 whose feedback did not
+stabilize, and the next inner ADI diverged.
 """
 
 from __future__ import annotations
@@ -47,6 +54,13 @@ from .shifts import check_shifts, penzl_shifts, ritz_values
 __all__ = ["newton_adi", "bernoulli_feedback"]
 
 logger = logging.getLogger(__name__)
+
+#: A line-search step below this means the Newton direction is useless: the feedback of
+#: the iterate does not stabilize.
+_MIN_STEP = 1e-3
+#: An inner ADI whose residual grows this much above its smallest value so far has an
+#: unstable pencil.
+_DIVERGE = 1e3
 
 
 class _Factored:
@@ -86,8 +100,7 @@ def _line_search(Rk, W, dK):
     candidates = [1.0] + [
         float(r.real) for r in f.deriv().roots if abs(r.imag) < 1e-12 and 0 < r.real < 1
     ]
-    t = min(candidates, key=f)
-    return max(t, 1e-3)
+    return min(candidates, key=f)
 
 
 def _compress(Z, rtol=1e-12):
@@ -220,8 +233,9 @@ def newton_adi(
         of a RADI run to relative residual ``init_tol``, whose iterate also starts the
         line search.
     init_tol : float
-        Tolerance of that RADI run; tightened by 1e-2 (and RADI rerun) if the first
-        inner ADI diverges, i.e. the feedback did not stabilize yet.
+        Tolerance of that RADI run; continued to a tolerance 1e-2 tighter (and Newton
+        restarted from it) whenever a Newton step shows that the feedback does not
+        stabilize (see the module docstring).
     forcing : float
         Inner tolerance: LR-ADI stops at ``||W^T W|| <= forcing * min(1, rel) *
         ||R(X_k)||`` (rel the current relative residual: superlinear forcing), and
@@ -271,12 +285,10 @@ def newton_adi(
     if from_radi:
         init = radi(pencil, B, C, beta=beta, trans=trans, tol=init_tol)
         K, Z, Rk = _from_radi(init, beta)
-        init_shifts = list(init.shifts)
     else:
         K = np.sqrt(beta) * pencil.project(_check_factor(K0, n, "K0"))
         if K.shape[1] != g:
             raise ValueError(f"K0 has {K.shape[1]} columns, expected {g}")
-        init_shifts = []
     timings["init"] = time.perf_counter() - t0
 
     def closed_loop(K):
@@ -295,48 +307,63 @@ def newton_adi(
         return check_shifts(shifts)
 
     cyclic = choose_shifts(Z, K)
-    history, inner, steps, used = [], [], [], list(init_shifts)
+    history, inner, steps = [], [], []
+    used = list(init.shifts) if from_radi else []
     rel = Rk.norm() / norm0 if Rk is not None else np.inf
-    k = 0
+    k = restarts = 0
+    failure = None
     while not rel <= tol and k < maxiter:
         Rnorm = Rk.norm() if Rk is not None else norm0
         atol = max(forcing * min(1.0, rel) * Rnorm, 0.1 * tol * norm0)
         t0 = time.perf_counter()
-        lyap = _lradi(
-            closed_loop(K),
-            np.hstack([W0, K]),
-            trans=trans,
-            tol=0.0,
-            atol=atol,
-            maxiter=inner_maxiter,
-            shifts="projection" if cyclic is None else cyclic,
-            callback=None,
-            warn=True,
-            norm0=norm0,
-            diverge=1e6,
-        )
+        try:
+            lyap = _lradi(
+                closed_loop(K),
+                np.hstack([W0, K]),
+                trans=trans,
+                tol=0.0,
+                atol=atol,
+                maxiter=inner_maxiter,
+                shifts="projection" if cyclic is None else cyclic,
+                callback=None,
+                warn=False,
+                norm0=norm0,
+                diverge=_DIVERGE,
+            )
+        except ConvergenceError as err:  # judged below, with the line search
+            lyap = err.result
         timings["adi"] += time.perf_counter() - t0
-        if k == 0 and from_radi and not lyap.converged and init_tol > tol:
-            # RADI's loose iterate did not stabilize (the inner ADI diverged): tighten it
-            init_tol = max(init_tol * 1e-2, tol)
-            logger.info("Newton-ADI: initial feedback not stabilizing, RADI to %.1e", init_tol)
-            t0 = time.perf_counter()
-            init = radi(pencil, B, C, beta=beta, trans=trans, tol=init_tol)
-            K, Z, Rk = _from_radi(init, beta)
-            init_shifts.extend(init.shifts)
-            used = list(init_shifts)
-            rel = Rk.norm() / norm0
-            cyclic = choose_shifts(Z, K)
-            timings["init"] += time.perf_counter() - t0
-            continue
+        used.extend(lyap.shifts)
         Znew = lyap.Z
-        if cyclic is None:
-            cyclic = choose_shifts(Znew, K)
         Knew = pencil.apply_E(Znew, trans) @ (Znew.T @ G)
         dK = Knew - K
         t0 = time.perf_counter()
         step = _line_search(Rk, lyap.W, dK) if (line_search and Rk is not None) else 1.0
         timings["line_search"] += time.perf_counter() - t0
+        if not lyap.converged or step < _MIN_STEP:
+            failure = (
+                f"Newton-ADI step {k + 1}: the feedback does not stabilize, or the inner "
+                f"solves need more than inner_maxiter steps (inner ADI at "
+                f"{lyap.residuals[-1]:.1e} after {lyap.iterations} steps, line-search "
+                f"step {step:.1e})"
+            )
+            if not (from_radi and init_tol > tol):
+                break
+            # Continue the RADI start to a tighter tolerance and restart from it.
+            init_tol = max(init_tol * 1e-2, tol)
+            logger.info("%s; RADI start continued to %.1e", failure, init_tol)
+            t0 = time.perf_counter()
+            init = radi(pencil, B, C, beta=beta, trans=trans, tol=init_tol, resume=init)
+            timings["init"] += time.perf_counter() - t0
+            K, Z, Rk = _from_radi(init, beta)
+            rel = Rk.norm() / norm0
+            used = list(init.shifts)
+            cyclic = choose_shifts(Z, K)
+            history, inner, steps, k = [], [], [], 0
+            restarts += 1
+            continue
+        if cyclic is None:
+            cyclic = choose_shifts(Znew, K)
         if step == 1.0:
             Z, K = Znew, Knew
             Rk = _Factored(
@@ -355,7 +382,6 @@ def newton_adi(
         history.append(rel)
         inner.append(lyap.iterations)
         steps.append(step)
-        used.extend(lyap.shifts)
         logger.info(
             "Newton-ADI step %d: %d ADI steps, step size %.3g, relative residual %.3e",
             k,
@@ -384,9 +410,14 @@ def newton_adi(
         timings=timings,
     )
     if not result.converged:
+        reason = (
+            f"{failure}: pass a stabilizing K0, or K0=None for a RADI start"
+            if failure is not None
+            else "raise maxiter or inner_maxiter"
+        )
         return not_converged(
-            f"Newton-ADI stopped after {k} steps at relative residual {rel:.3e} > {tol:.1e} "
-            "(is K0 stabilizing? raise maxiter or inner_maxiter)",
+            f"Newton-ADI stopped after {k} steps ({restarts} restarts) at relative residual "
+            f"{rel:.3e} > {tol:.1e}: {reason}",
             result,
             warn,
         )

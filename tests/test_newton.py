@@ -80,6 +80,23 @@ def test_caller_feedback():
     assert result.iterations >= 2
 
 
+@pytest.mark.parametrize("trans", [False, True])
+def test_loose_radi_start_is_continued_until_it_stabilizes(trans, caplog):
+    pencil, A, E, Theta, B, C, J = saddle_problem(120, 25, m=2, p=2, unstable=2.6)
+    Ar, Er, Br, Cr = reduced(A, E, Theta, B, C)
+    with caplog.at_level("INFO", logger="lowrank.newton"):
+        result = newton_adi(pencil, B, C, trans=trans, tol=1e-12, init_tol=0.5)
+    assert "RADI start continued" in caplog.text  # RADI at 0.5 does not stabilize
+    X = lift(Theta, dense_care(Ar, Er, Br, Cr, 1.0, trans))
+    assert rel_err(result.Z @ result.Z.T, X) <= 1e-8
+
+
+def test_feedback_that_does_not_stabilize_is_reported():
+    pencil, *_, B, C = ode_problem(80, unstable=3.3)
+    with pytest.raises(ConvergenceError, match="does not stabilize"):
+        newton_adi(pencil, B, C, trans=True, K0=np.zeros((80, 2)))
+
+
 def test_not_converged_raises_with_partial_result():
     pencil, *_, B, C = ode_problem(80, unstable=3.3)
     with pytest.raises(ConvergenceError) as info:
