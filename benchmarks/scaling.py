@@ -182,7 +182,10 @@ def run_level(level, *, ell, picard, gamma_factor, with_gamma, backend, tol, max
     if with_gamma:
 
         def search():
-            result = optimal_gamma(pencil, B, C, tol=tol, pairs={np.inf: lqg}, maxiter=maxiter)
+            known = {np.inf: lqg, gamma_factor * gamma_mg: pair}  # the search starts there
+            result = optimal_gamma(
+                pencil, B, C, tol=tol, first=gamma_factor, pairs=known, maxiter=maxiter
+            )
             return result, {"pairs": len(result.evaluations), "gamma": result.gamma}
 
         pair = stage("gamma", search).pair

@@ -9,10 +9,11 @@ model) and about the Newton steady state v_inf (the exact one).  Per l:
 - ``delta_hinf``: ``||Delta_l||_Hinf`` of (8), exact minus inexact coprime factors (14)
   with the same Y; ``guaranteed`` when it is below ``gamma_inv``;
 - verification beyond the paper: the central controller K_l (at ``gamma_factor *
-  gamma_l``, reduced by balanced truncation) in closed loop with the exact
-  linearization (``closed_loop_stable``, its rightmost eigenvalue) and the actual margin
-  ``1 / ||[K; I] (I - G K)^{-1} M^{-1}||_Hinf`` on the inexact model
-  (``actual_margin``, to compare with ``1 / (gamma_factor * gamma_l)``).
+  gamma_MG``, which is also the gamma search's first pair; reduced by balanced
+  truncation) in closed loop with the exact linearization (``closed_loop_stable``, its
+  rightmost eigenvalue) and the actual margin ``1 / ||[K; I] (I - G K)^{-1}
+  M^{-1}||_Hinf`` on the inexact model (``actual_margin``, to compare with
+  ``controller_gamma_inv``).
 
 Every row is cached on disk (keyed by level, flow parameters, l and tolerances), so a
 rerun or a crash loses nothing.  Rows are independent: ``--workers N`` computes N at a
@@ -72,8 +73,9 @@ OPTIONS = {"riccati_tol": 1e-10, "gamma_rtol": 1e-4, "hinf_rtol": 1e-6, "gamma_f
 
 
 #: Rows computed by older code are recomputed (2: central controller with B_K = beta Y C^T;
-#: 3: filter equations to riccati_tol / 100, which older pairs are continued to).
-_ROW_VERSION = 3
+#: 3: filter equations to riccati_tol / 100, which older pairs are continued to;
+#: 4: controller at gamma_factor * gamma_MG instead of gamma_factor * gamma_l).
+_ROW_VERSION = 4
 
 
 def _row_path(model, l, options):
@@ -167,7 +169,14 @@ def table1_row(
     options = {"riccati_tol": riccati_tol, "gamma_rtol": gamma_rtol}
     pairs = PairStore(fem.cache_dir() / "table1" / f"pairs-{_cache_key(model, l, options)}")
     gamma = optimal_gamma(
-        pencil, B, C, rtol=gamma_rtol, tol=riccati_tol, pairs=pairs, maxiter=riccati_maxiter
+        pencil,
+        B,
+        C,
+        rtol=gamma_rtol,
+        tol=riccati_tol,
+        first=gamma_factor,
+        pairs=pairs,
+        maxiter=riccati_maxiter,
     )
     stage("gamma", t)
 
@@ -177,7 +186,9 @@ def table1_row(
     stage("delta_hinf", t)
 
     t = time.perf_counter()
-    gamma_K = gamma_factor * gamma.gamma
+    # The search's first pair, continued to riccati_tol (a new pair if the optimum lies
+    # above gamma_MG, which has not happened on the cylinder wake).
+    gamma_K = gamma_factor * max(gamma.gamma_mg, gamma.gamma)
     stored = pairs.get(gamma_K)
     pair = riccati_pair(
         pencil, B, C, gamma=gamma_K, tol=riccati_tol, resume=stored, maxiter=riccati_maxiter
@@ -255,7 +266,7 @@ def main(argv=None):
         "--gamma-factor",
         type=float,
         default=1.05,
-        help="controller gamma relative to the optimal one (> 1)",
+        help="controller gamma relative to the McFarlane-Glover one (> 1)",
     )
     parser.add_argument("--no-cache", action="store_true", help="recompute cached rows")
     parser.add_argument("--workers", type=int, default=2, help="rows computed at a time")

@@ -284,26 +284,26 @@ def optimal_gamma(
     tol=1e-10,
     search_tol=None,
     filter_tol=None,
+    first=1.0,
     max_pairs=40,
-    fixed_point_steps=6,
+    secant_steps=6,
     pairs=None,
     **options,
 ):
     r"""Find the optimal gamma of the normalized H-inf Riccati pair.
 
     The root of :math:`f(\gamma) = \rho(X_\gamma Y_\gamma) / \gamma^2 - 1` (``f > 0``
-    below the optimum, where the central controller does not exist) by Brent's method.
-    The optimum is the fixed point of :math:`\gamma \mapsto \sqrt{\rho(X_\gamma
-    Y_\gamma)}`, a map with a small slope (on the cylinder wake its first step from the
-    McFarlane-Glover value landed within 1e-5 of the optimum): each evaluation, starting
-    at the McFarlane-Glover value, is the map's value moved by ``rtol / 4`` to the side of
-    the root that the bracket still lacks (from the second evaluation on, the secant
-    root of :math:`\sqrt{\rho} - \gamma` replaces the map's value), so two or three
-    pairs after the LQG pair usually bracket the optimum to ``rtol``; Brent's method
-    finishes otherwise.  During the search the control equations are solved to
-    ``search_tol`` only (on the cylinder wake rho(X Y) does not change below control
-    residuals of 1e-4, see `riccati_pair`); the pair returned is then continued to
-    ``tol`` and must stay feasible, else the next feasible gamma evaluated is refined.
+    below the optimum, where the central controller does not exist).  In
+    :math:`x = \gamma^{-2}` (so ``beta = 1 - x``; ``x = 0`` is the LQG pair) the spectral
+    radius is nearly linear, so each estimate is the root of :math:`x\, \rho(x) = 1` on
+    the line through the two latest evaluations (from the LQG pair and the first one it
+    is the fixed point ``sqrt(rho)`` corrected for the slope), moved by ``rtol / 4`` to
+    the side of the root that the bracket still lacks: on the cylinder wake two pairs
+    after the first bracket the optimum to ``rtol``; Brent's method finishes otherwise.
+    During the search the control equations are solved to ``search_tol`` only (on the
+    cylinder wake rho(X Y) does not change below control residuals of 1e-4, see
+    `riccati_pair`); the pair returned is then continued to ``tol`` and must stay
+    feasible, else the next feasible gamma evaluated is refined.
 
     Parameters
     ----------
@@ -320,10 +320,14 @@ def optimal_gamma(
     filter_tol : float, optional
         Relative residual of every filter equation (default ``tol / 100``, see
         `riccati_pair`).
+    first : float
+        The first H-inf pair is solved at ``first * gamma_MG`` (McFarlane-Glover): pass
+        the factor of a pair needed anyway, such as a controller's, and the search reuses
+        it (it lands in ``pairs``).
     max_pairs : int
         Maximal number of Riccati pairs (bracketing and Brent together).
-    fixed_point_steps : int
-        Maximal number of fixed-point evaluations before Brent's method.
+    secant_steps : int
+        Maximal number of secant evaluations before Brent's method.
     pairs : MutableMapping, optional
         Memo of solved pairs keyed by gamma (``inf`` for LQG), read and extended (a pair
         is refined in place when tighter tolerances are asked); pass a disk-backed
@@ -338,6 +342,8 @@ def optimal_gamma(
     """
     if not 0 < rtol < 1:
         raise ValueError(f"rtol must lie in (0, 1), got {rtol}")
+    if not first > 1 / np.sqrt(2):
+        raise ValueError(f"first must exceed 1/sqrt(2) (gamma > 1), got {first}")
     start = time.perf_counter()
     filter_tol = tol / 100 if filter_tol is None else filter_tol
     search_tol = max(rtol / 100 if search_tol is None else search_tol, tol)
@@ -374,31 +380,26 @@ def optimal_gamma(
     lqg = pair(np.inf)
     gamma_mg = float(np.sqrt(1.0 + lqg.rho))
 
-    # Fixed-point estimates sqrt(rho), each pushed by a quarter of the tolerance to the
-    # side of the root the bracket still lacks; Brent if that has not closed it.
-    low, high, gamma = 1.0, np.inf, gamma_mg
+    low, high, gamma = 1.0, np.inf, first * gamma_mg
     margin = rtol / 4
-    steps = []  # (gamma, sqrt(rho) - gamma)
-    for _ in range(fixed_point_steps):
-        if excess(gamma) <= 0:
+    points = [(0.0, lqg.rho)]  # (x, rho) with x = gamma^-2
+    for _ in range(secant_steps):
+        rho = pair(gamma).rho
+        if rho <= gamma**2:
             high = gamma
         else:
             low = gamma
         if high - low <= rtol * low:
             break
-        steps.append((gamma, np.sqrt(pair(gamma).rho) - gamma))
-        estimate = gamma + steps[-1][1]
-        if len(steps) > 1 and steps[-1][1] != steps[-2][1]:  # secant on sqrt(rho) - gamma
-            (g0, f0), (g1, f1) = steps[-2:]
-            estimate = g1 - f1 * (g1 - g0) / (f1 - f0)
+        points.append((gamma**-2, rho))
         side = 1.0 if gamma == low else -1.0  # towards the side not yet evaluated
-        trial = estimate * (1 + side * margin)
+        trial = _secant_gamma(*points[-2:]) * (1 + side * margin)
         if not low < trial < high:  # a poor estimate: bisect, or grow the bracket
             trial = (low + high) / 2 if high < np.inf else 1 + 2 * (low - 1)
         gamma = trial
     if high == np.inf or low == 1.0:
         raise np.linalg.LinAlgError(
-            f"optimal_gamma: {fixed_point_steps} fixed-point steps did not bracket gamma; "
+            f"optimal_gamma: {secant_steps} secant steps did not bracket gamma; "
             f"evaluated {sorted((g, p.rho) for g, p in evaluated.items())}"
         )
     root = low
@@ -426,6 +427,17 @@ def optimal_gamma(
         evaluations=tuple(sorted((g, p.rho) for g, p in evaluated.items())),
         seconds=time.perf_counter() - start,
     )
+
+
+def _secant_gamma(point0, point1):
+    """The gamma where ``x rho(x) = 1`` on the line through two ``(x, rho)`` points."""
+    (x0, rho0), (x1, rho1) = point0, point1
+    slope = (rho1 - rho0) / (x1 - x0)
+    offset = rho1 - slope * x1
+    discriminant = offset**2 + 4 * slope
+    if discriminant < 0 or offset + np.sqrt(discriminant) <= 0:  # no root: the fixed point
+        return float(np.sqrt(rho1))
+    return float(np.sqrt((offset + np.sqrt(discriminant)) / 2))  # x = 2 / (a + sqrt(.))
 
 
 # ----------------------------------------------------------------------------------------

@@ -75,6 +75,17 @@ def test_gamma_search_loose_then_refined(plant):
     assert len(result.evaluations) <= 5
 
 
+def test_gamma_search_starts_at_a_pair_the_caller_needs(plant):
+    A, B, C, pencil = plant
+    dense = brentq(lambda g: dense_rho(A, B, C, g) / g**2 - 1, 1.001, 100, xtol=1e-12)
+    memo = {}
+    result = optimal_gamma(pencil, B, C, rtol=1e-4, first=1.2, pairs=memo)
+    assert dense <= result.gamma <= dense * (1 + 1e-4)
+    assert 1.2 * result.gamma_mg in memo and len(result.evaluations) <= 5
+    with pytest.raises(ValueError, match="first"):
+        optimal_gamma(pencil, B, C, first=0.5)
+
+
 def dense_central(A, B, C, gamma):
     beta = 1 - gamma**-2
     X, Y = dense_pair(A, B, C, beta)
