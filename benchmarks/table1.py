@@ -37,6 +37,8 @@ import time
 from collections.abc import MutableMapping
 from pathlib import Path
 
+import numpy as np
+
 import fem
 from lowrank.hinf import hinf_norm
 from lowrank.robust import (
@@ -203,6 +205,9 @@ def table1_row(
     margin, margin_result = robustness_margin(pencil, B, C, K, pair, rtol=hinf_rtol)
     stage("actual_margin", t)
 
+    # Keep the pairs the row rests on (2-3 GB of search pairs per row at level 2 otherwise).
+    for g in set(pairs) - {np.inf, gamma.gamma, gamma_K}:
+        del pairs[g]
     top = loop.eigenvalues[0]
     return {
         "l": l,

@@ -1,5 +1,7 @@
 import numpy as np
+import pytest
 
+import fem
 from benchmarks.table1 import PairStore, markdown
 
 
@@ -57,3 +59,21 @@ def test_main_collects_rows_from_workers_in_order(model, states, tmp_path):
     assert [row["l"] for row in result["rows"]] == [5, 3]
     assert result["rows"] == [fake[5], fake[3]]
     assert {"l=5", "l=3", "total"} <= set(result["timings"])
+
+
+@pytest.mark.slow
+def test_row_at_level_0(model, states):
+    """One real row: the guarantee and the margins are consistent, the pairs pruned."""
+    from benchmarks import table1
+
+    row = table1.cached_row(model, 8, table1.OPTIONS, states=states)
+    assert row["guaranteed"] == (row["delta_hinf"] < row["gamma_inv"])
+    # the controller sits at gamma_factor * gamma_MG (> gamma_l) and attains its margin
+    assert row["controller_gamma_inv"] == pytest.approx(row["gamma_mg_inv"] / 1.05)
+    assert row["controller_gamma_inv"] < row["gamma_inv"]
+    assert row["actual_margin"] >= row["controller_gamma_inv"] * (1 - 1e-6)
+    assert row["closed_loop_stable"]
+    key = table1._cache_key(model, 8, {"riccati_tol": 1e-10, "gamma_rtol": 1e-4})
+    store = table1.PairStore(fem.cache_dir() / "table1" / f"pairs-{key}")
+    assert len(store) == 3  # LQG, the optimal gamma's pair, the controller's pair
+    assert table1.cached_row(model, 8, table1.OPTIONS) == row  # from the disk cache
