@@ -2,7 +2,7 @@
 
 ``python -m benchmarks.dfg_periodic --level 2 --scheme cnab2 trapezoidal --dt 0.005``
 spins the flow up from the steady state plus a small divergence-free perturbation
-(CN/AB2 at dt = 0.005, checkpointed in the cache so it is computed once per level),
+(SBDF2 at dt = 0.0025, checkpointed in the cache so it is computed once per level),
 then runs each scheme from the spun-up state for ``--measure`` seconds, drops the
 first ``--discard`` seconds, and reads off the periodic flow: c_D,max, c_L,max, the
 Strouhal number ``St = f D / U_mean`` from the lift period, and the pressure difference
@@ -111,22 +111,26 @@ def analyze(forces, *, U_mean, discard):
 
 
 def spun_up(model, steady, *, spinup, dt=SPINUP_DT, size=1e-2, seed=0):
-    """Return the run of ``spinup`` seconds of CN/AB2 from the perturbed steady state.
+    """Return the run of ``spinup`` seconds of SBDF2 from the perturbed steady state.
 
-    CN/AB2 at ``dt`` (default ``SPINUP_DT``) linearized anew every ``SPINUP_RELINEARIZE`` steps
-    (frozen about the steady state, or at dt = 0.005, its explicit part blows up once
-    the vortices have formed).
+    SBDF2 at ``dt`` (default ``SPINUP_DT``) linearized anew every ``SPINUP_RELINEARIZE``
+    steps (frozen about the steady state, or at dt = 0.005, its explicit part blows up
+    once the vortices have formed).  Not CN/AB2: it leaves the perturbation's slit
+    velocities undamped (see :mod:`fem.timestepping`), which lowered the c_L,max measured
+    after it by 1.4 % at level 3.
 
     Checkpointed under :func:`fem.cache_dir`, so a second call (or an interrupted one)
     resumes instead of recomputing.
     """
-    path = fem.cache_dir() / (f"dfg2d2_spinup_level{model.level}_dt{dt}_size{size}_seed{seed}.npz")
+    name = f"dfg2d2_spinup_sbdf2_level{model.level}_dt{dt}_size{size}_seed{seed}.npz"
+    path = fem.cache_dir() / name
     start = steady.v_inf + ts.perturbation(model, size=size, seed=seed)
     run = ts.simulate(
         model,
         start,
         T=spinup,
         dt=dt,
+        scheme="sbdf2",
         relinearize_every=SPINUP_RELINEARIZE,
         checkpoint=path,
         checkpoint_every=200,
@@ -206,7 +210,7 @@ def main(argv=None):
     parser.add_argument("--level", type=int, nargs="+", default=[fem.DEFAULT_LEVEL])
     parser.add_argument("--scheme", nargs="+", default=list(ts.SCHEMES), choices=ts.SCHEMES)
     parser.add_argument("--dt", type=float, nargs="+", default=[0.005])
-    parser.add_argument("--spinup", type=float, default=8.0, help="seconds of CN/AB2 first")
+    parser.add_argument("--spinup", type=float, default=8.0, help="seconds of SBDF2 first")
     parser.add_argument("--spinup-dt", type=float, default=SPINUP_DT)
     parser.add_argument(
         "--relinearize", type=int, default=20, help="cnab2/sbdf2: steps between linearizations"

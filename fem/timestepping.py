@@ -53,7 +53,13 @@ with :math:`S = \nu K + \varepsilon^{-1} R` (viscosity and the Robin terms of th
     started by one BDF1 step (its own factorization).  Unlike Crank-Nicolson it damps
     the stiff (viscous, Robin) modes, so no odd-even oscillation shows in the pressure
     or the forces; same cost per step as ``"cnab2"``, same CFL limit of the explicit
-    part.
+    part.  The default: the Crank-Nicolson schemes map the Robin slit modes
+    (eigenvalues about ``-1/eps``) to an amplification of almost -1, so whatever the
+    initial state puts on the slit unknowns oscillates from step to step for good.
+    Measured on the DFG 2D-2 flow at level 3: after 8 s of ``"cnab2"`` from a
+    perturbation of size 1e-2 the slit velocities were 0.026 (2 % of U_max; the steady
+    state has 7e-6), a few ``"sbdf2"`` steps later 9e-6; that spin-up lowered the lift
+    amplitude measured after it by 1.4 %.
 
 The controller ``x_K' = A_K x_K + B_K (y - y_ref)``, ``u = C_K x_K`` (positive feedback,
 :class:`lowrank.robust.Controller`) is integrated by the same trapezoidal rule, solved
@@ -626,7 +632,7 @@ def simulate(
     *,
     T,
     dt=0.005,
-    scheme="cnab2",
+    scheme="sbdf2",
     controller=None,
     y_ref=None,
     record_forces=False,

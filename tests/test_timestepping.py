@@ -99,7 +99,15 @@ def test_cnab2_step_with_controller_equals_the_monolithic_system(model, steady, 
     K = _controller(k=3, seed=5, scale=50.0)
     y_ref = model.outputs(steady.v_inf)
     x_K0 = np.zeros(3)
-    tr = ts.simulate(model, start, T=DT, controller=K, y_ref=y_ref, linearize_about=steady.v_inf)
+    tr = ts.simulate(
+        model,
+        start,
+        T=DT,
+        scheme="cnab2",
+        controller=K,
+        y_ref=y_ref,
+        linearize_about=steady.v_inf,
+    )
 
     prm = model.params
     g = model.lifting[model.dirichlet]
@@ -324,13 +332,28 @@ def test_blow_up_raises_and_keeps_the_last_checkpoint(model, start, tmp_path, ma
     assert last_good.resumed_from == saved
 
 
-def test_unsteady_forces_reduce_to_the_steady_ones(model, steady):
-    tr = ts.simulate(model, steady.v_inf, T=2 * DT, record_forces=True)
+@pytest.mark.parametrize(("scheme", "times"), [("cnab2", [0.5, 1.5]), ("sbdf2", [1.0, 2.0])])
+def test_unsteady_forces_reduce_to_the_steady_ones(model, steady, scheme, times):
+    tr = ts.simulate(model, steady.v_inf, T=2 * DT, scheme=scheme, record_forces=True)
     f = model.forces(steady.v_inf, steady.p_inf)
     np.testing.assert_allclose(tr.forces.c_D, f.c_D, rtol=1e-8)
     np.testing.assert_allclose(tr.forces.c_L, f.c_L, rtol=1e-6, atol=1e-9)
     np.testing.assert_allclose(tr.forces.delta_p, f.delta_p, rtol=1e-8)
-    np.testing.assert_allclose(tr.forces.t, [0.5 * DT, 1.5 * DT])
+    np.testing.assert_allclose(tr.forces.t, np.multiply(times, DT))  # the pressure times
+
+
+def test_sbdf2_damps_the_slit_modes_that_crank_nicolson_keeps(model, steady):
+    """The perturbation's slit velocities: SBDF2 removes them, CN/AB2 keeps them oscillating."""
+    start = steady.v_inf + ts.perturbation(model, size=1e-2, seed=0)
+    slits = np.isin(model.inner, model.basis_u.get_dofs(model.mesh.boundaries["slit1"]).all())
+    initial = np.abs(start[slits] - steady.v_inf[slits]).max()
+    slit_speed = {
+        scheme: np.abs(ts.simulate(model, start, T=10 * DT, scheme=scheme).v[slits]).max()
+        for scheme in ("sbdf2", "cnab2")
+    }
+    steady_speed = np.abs(steady.v_inf[slits]).max()  # eps times the traction, ~1e-5
+    assert slit_speed["sbdf2"] < 10 * steady_speed
+    assert slit_speed["cnab2"] > 0.5 * initial > 100 * steady_speed
 
 
 def test_dfg_periodic_analysis_of_a_synthetic_history():
