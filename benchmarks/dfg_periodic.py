@@ -116,8 +116,8 @@ def spun_up(model, steady, *, spinup, dt=SPINUP_DT, size=1e-2, seed=0):
     SBDF2 at ``dt`` (default ``SPINUP_DT``) linearized anew every ``SPINUP_RELINEARIZE``
     steps (frozen about the steady state, or at dt = 0.005, its explicit part blows up
     once the vortices have formed).  Not CN/AB2: it leaves the perturbation's slit
-    velocities undamped (see :mod:`fem.timestepping`), which lowered the c_L,max measured
-    after it by 1.4 % at level 3.
+    velocities undamped (see :mod:`fem.timestepping`); the periodic flow measured after
+    the two spin-ups agreed all the same (c_L,max 0.9874 and 0.9870 at level 3).
 
     Checkpointed under :func:`fem.cache_dir`, so a second call (or an interrupted one)
     resumes instead of recomputing.

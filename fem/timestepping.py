@@ -58,8 +58,7 @@ with :math:`S = \nu K + \varepsilon^{-1} R` (viscosity and the Robin terms of th
     initial state puts on the slit unknowns oscillates from step to step for good.
     Measured on the DFG 2D-2 flow at level 3: after 8 s of ``"cnab2"`` from a
     perturbation of size 1e-2 the slit velocities were 0.026 (2 % of U_max; the steady
-    state has 7e-6), a few ``"sbdf2"`` steps later 9e-6; that spin-up lowered the lift
-    amplitude measured after it by 1.4 %.
+    state has 7e-6), a few ``"sbdf2"`` steps later 9e-6.
 
 The controller ``x_K' = A_K x_K + B_K (y - y_ref)``, ``u = C_K x_K`` (positive feedback,
 :class:`lowrank.robust.Controller`) is integrated by the same trapezoidal rule, solved
