@@ -108,6 +108,7 @@ def _solve(args):
     if method != "radi":
         record["inner_iterations"] = list(result.inner_iterations)
         record["step_sizes"] = list(result.step_sizes)
+        record["restarts"] = int(result.restarts)
     return record, result.Z
 
 

@@ -393,6 +393,8 @@ def newton_adi(
             callback(k, rel)
         if not np.isfinite(rel):
             break
+    if not history and Rk is not None:  # no Newton step: the start met tol
+        history = [rel]
     result = RiccatiResult(
         Z=Z,
         K=K / np.sqrt(beta),
@@ -407,6 +409,7 @@ def newton_adi(
         converged=bool(rel <= tol),
         inner_iterations=tuple(inner),
         step_sizes=tuple(steps),
+        restarts=restarts,
         timings=timings,
     )
     if not result.converged:

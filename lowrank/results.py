@@ -66,7 +66,8 @@ class RiccatiResult:
         ``A - beta B K^T``) or ``L = E Z Z^T C^T`` (filter, ``trans=False``; closed loop
         ``A - beta L C``).
     residuals : ndarray
-        Relative residual norm after every (outer) step.
+        Relative residual norm after every (outer) step (Newton-ADI that took no step,
+        because its RADI start already met the tolerance: that start's).
     shifts : ndarray
         Shifts used (all inner shifts for Newton-ADI).
     iterations : int
@@ -85,6 +86,10 @@ class RiccatiResult:
         ADI steps per Newton step (empty for RADI).
     step_sizes : tuple of float
         Line-search step sizes per Newton step (empty for RADI).
+    restarts : int
+        Newton-ADI: how often a feedback that did not stabilize sent it back to its
+        RADI start, continued to a tighter tolerance (the per-step records above are of
+        the last start).
     timings : dict
     """
 
@@ -102,6 +107,7 @@ class RiccatiResult:
     W: np.ndarray | None = None
     inner_iterations: tuple = ()
     step_sizes: tuple = ()
+    restarts: int = 0
     timings: dict = field(default_factory=dict)
 
     @property

@@ -87,8 +87,16 @@ def test_loose_radi_start_is_continued_until_it_stabilizes(trans, caplog):
     with caplog.at_level("INFO", logger="lowrank.newton"):
         result = newton_adi(pencil, B, C, trans=trans, tol=1e-12, init_tol=0.5)
     assert "RADI start continued" in caplog.text  # RADI at 0.5 does not stabilize
+    assert result.restarts >= 1 and result.converged
     X = lift(Theta, dense_care(Ar, Er, Br, Cr, 1.0, trans))
     assert rel_err(result.Z @ result.Z.T, X) <= 1e-8
+
+
+def test_a_start_that_meets_the_tolerance_is_returned_with_its_residual():
+    pencil, *_, B, C = ode_problem(80, unstable=3.3)
+    result = newton_adi(pencil, B, C, trans=True, tol=1e-8, init_tol=1e-10)
+    assert result.iterations == 0 and result.converged
+    assert len(result.residuals) == 1 and result.rel_residual <= 1e-10
 
 
 def test_feedback_that_does_not_stabilize_is_reported():
