@@ -342,8 +342,8 @@ def optimal_gamma(
     """
     if not 0 < rtol < 1:
         raise ValueError(f"rtol must lie in (0, 1), got {rtol}")
-    if not first > 1 / np.sqrt(2):
-        raise ValueError(f"first must exceed 1/sqrt(2) (gamma > 1), got {first}")
+    if not first > 0:
+        raise ValueError(f"first must be positive, got {first}")
     start = time.perf_counter()
     filter_tol = tol / 100 if filter_tol is None else filter_tol
     search_tol = max(rtol / 100 if search_tol is None else search_tol, tol)
@@ -381,6 +381,8 @@ def optimal_gamma(
     gamma_mg = float(np.sqrt(1.0 + lqg.rho))
 
     low, high, gamma = 1.0, np.inf, first * gamma_mg
+    if not gamma > 1:
+        raise ValueError(f"first * gamma_MG = {gamma:.6g} must exceed 1 (beta = 1 - gamma^-2)")
     margin = rtol / 4
     points = [(0.0, lqg.rho)]  # (x, rho) with x = gamma^-2
     for _ in range(secant_steps):

@@ -83,7 +83,9 @@ def test_gamma_search_starts_at_a_pair_the_caller_needs(plant):
     assert dense <= result.gamma <= dense * (1 + 1e-4)
     assert 1.2 * result.gamma_mg in memo and len(result.evaluations) <= 5
     with pytest.raises(ValueError, match="first"):
-        optimal_gamma(pencil, B, C, first=0.5)
+        optimal_gamma(pencil, B, C, first=0.0)
+    with pytest.raises(ValueError, match="must exceed 1"):
+        optimal_gamma(pencil, B, C, first=0.3, pairs=memo)  # 0.3 gamma_MG < 1
 
 
 def dense_central(A, B, C, gamma):
