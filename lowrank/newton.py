@@ -306,93 +306,92 @@ def newton_adi(
             return _penzl_from(pencil, Z, K, G, trans, num_shifts) if Z.shape[1] else None
         return check_shifts(shifts)
 
-    cyclic = choose_shifts(Z, K)
-    history, inner, steps = [], [], []
-    used = list(init.shifts) if from_radi else []
-    rel = Rk.norm() / norm0 if Rk is not None else np.inf
-    k = restarts = 0
-    failure = None
-    while not rel <= tol and k < maxiter:
-        Rnorm = Rk.norm() if Rk is not None else norm0
-        atol = max(forcing * min(1.0, rel) * Rnorm, 0.1 * tol * norm0)
-        t0 = time.perf_counter()
-        try:
-            lyap = _lradi(
-                closed_loop(K),
-                np.hstack([W0, K]),
-                trans=trans,
-                tol=0.0,
-                atol=atol,
-                maxiter=inner_maxiter,
-                shifts="projection" if cyclic is None else cyclic,
-                callback=None,
-                warn=False,
-                norm0=norm0,
-                diverge=_DIVERGE,
-            )
-        except ConvergenceError as err:  # judged below, with the line search
-            lyap = err.result
-        timings["adi"] += time.perf_counter() - t0
-        used.extend(lyap.shifts)
-        Znew = lyap.Z
-        Knew = pencil.apply_E(Znew, trans) @ (Znew.T @ G)
-        dK = Knew - K
-        t0 = time.perf_counter()
-        step = _line_search(Rk, lyap.W, dK) if (line_search and Rk is not None) else 1.0
-        timings["line_search"] += time.perf_counter() - t0
-        if not lyap.converged or step < _MIN_STEP:
-            failure = (
-                f"Newton-ADI step {k + 1}: the feedback does not stabilize, or the inner "
-                f"solves need more than inner_maxiter steps (inner ADI at "
-                f"{lyap.residuals[-1]:.1e} after {lyap.iterations} steps, line-search "
-                f"step {step:.1e})"
-            )
-            if not (from_radi and init_tol > tol):
-                break
-            # Continue the RADI start to a tighter tolerance and restart from it.
-            init_tol = max(init_tol * 1e-2, tol)
-            logger.info("%s; RADI start continued to %.1e", failure, init_tol)
+    restarts = 0
+    while True:  # one pass per start; a start whose feedback does not stabilize is redone
+        cyclic = choose_shifts(Z, K)
+        history, inner, steps = [], [], []
+        used = list(init.shifts) if from_radi else []
+        rel = Rk.norm() / norm0 if Rk is not None else np.inf
+        k, failure = 0, None
+        while not rel <= tol and k < maxiter:
+            Rnorm = Rk.norm() if Rk is not None else norm0
+            atol = max(forcing * min(1.0, rel) * Rnorm, 0.1 * tol * norm0)
             t0 = time.perf_counter()
-            init = radi(pencil, B, C, beta=beta, trans=trans, tol=init_tol, resume=init)
-            timings["init"] += time.perf_counter() - t0
-            K, Z, Rk = _from_radi(init, beta)
+            try:
+                lyap = _lradi(
+                    closed_loop(K),
+                    np.hstack([W0, K]),
+                    trans=trans,
+                    tol=0.0,
+                    atol=atol,
+                    maxiter=inner_maxiter,
+                    shifts="projection" if cyclic is None else cyclic,
+                    callback=None,
+                    warn=False,
+                    norm0=norm0,
+                    diverge=_DIVERGE,
+                )
+            except ConvergenceError as err:  # judged below, with the line search
+                lyap = err.result
+            timings["adi"] += time.perf_counter() - t0
+            used.extend(lyap.shifts)
+            Znew = lyap.Z
+            Knew = pencil.apply_E(Znew, trans) @ (Znew.T @ G)
+            dK = Knew - K
+            t0 = time.perf_counter()
+            step = _line_search(Rk, lyap.W, dK) if (line_search and Rk is not None) else 1.0
+            timings["line_search"] += time.perf_counter() - t0
+            if not lyap.converged or step < _MIN_STEP:
+                failure = (
+                    f"Newton-ADI step {k + 1}: the feedback does not stabilize, or the inner "
+                    f"solves need more than inner_maxiter steps (inner ADI at "
+                    f"{lyap.residuals[-1]:.1e} after {lyap.iterations} steps, line-search "
+                    f"step {step:.1e})"
+                )
+                break
+            if cyclic is None:
+                cyclic = choose_shifts(Znew, K)
+            if step == 1.0:
+                Z, K = Znew, Knew
+                Rk = _Factored(
+                    np.hstack([lyap.W, dK]), sla.block_diag(np.eye(lyap.W.shape[1]), -np.eye(g))
+                )
+            else:
+                Z = _compress(np.hstack([np.sqrt(1 - step) * Z, np.sqrt(step) * Znew]))
+                K = (1 - step) * K + step * Knew
+                U = np.hstack([Rk.U, lyap.W, dK])
+                M = sla.block_diag(
+                    (1 - step) * np.diag(Rk.d),
+                    step * np.eye(lyap.W.shape[1]),
+                    -(step**2) * np.eye(g),
+                )
+                Rk = _Factored(U, M)
+            k += 1
             rel = Rk.norm() / norm0
-            used = list(init.shifts)
-            cyclic = choose_shifts(Z, K)
-            history, inner, steps, k = [], [], [], 0
-            restarts += 1
-            continue
-        if cyclic is None:
-            cyclic = choose_shifts(Znew, K)
-        if step == 1.0:
-            Z, K = Znew, Knew
-            Rk = _Factored(
-                np.hstack([lyap.W, dK]), sla.block_diag(np.eye(lyap.W.shape[1]), -np.eye(g))
+            history.append(rel)
+            inner.append(lyap.iterations)
+            steps.append(step)
+            logger.info(
+                "Newton-ADI step %d: %d ADI steps, step size %.3g, relative residual %.3e",
+                k,
+                lyap.iterations,
+                step,
+                rel,
             )
-        else:
-            Z = _compress(np.hstack([np.sqrt(1 - step) * Z, np.sqrt(step) * Znew]))
-            K = (1 - step) * K + step * Knew
-            U = np.hstack([Rk.U, lyap.W, dK])
-            M = sla.block_diag(
-                (1 - step) * np.diag(Rk.d), step * np.eye(lyap.W.shape[1]), -(step**2) * np.eye(g)
-            )
-            Rk = _Factored(U, M)
-        k += 1
-        rel = Rk.norm() / norm0
-        history.append(rel)
-        inner.append(lyap.iterations)
-        steps.append(step)
-        logger.info(
-            "Newton-ADI step %d: %d ADI steps, step size %.3g, relative residual %.3e",
-            k,
-            lyap.iterations,
-            step,
-            rel,
-        )
-        if callback is not None:
-            callback(k, rel)
-        if not np.isfinite(rel):
+            if callback is not None:
+                callback(k, rel)
+            if not np.isfinite(rel):
+                break
+        if failure is None or not (from_radi and init_tol > tol):
             break
+        # Continue the RADI start to a tighter tolerance and restart from it.
+        init_tol = max(init_tol * 1e-2, tol)
+        logger.info("%s; RADI start continued to %.1e", failure, init_tol)
+        t0 = time.perf_counter()
+        init = radi(pencil, B, C, beta=beta, trans=trans, tol=init_tol, resume=init)
+        timings["init"] += time.perf_counter() - t0
+        K, Z, Rk = _from_radi(init, beta)
+        restarts += 1
     if not history and Rk is not None:  # no Newton step: the start met tol
         history = [rel]
     result = RiccatiResult(

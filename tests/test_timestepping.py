@@ -94,20 +94,20 @@ def test_second_order_in_time(model, smooth_start, steady, scheme):
     assert errors[0] / errors[1] > 3.0  # 4 for second order
 
 
-def test_cnab2_step_with_controller_equals_the_monolithic_system(model, steady, start):
-    """One step against the coupled Crank-Nicolson system, assembled from public pieces."""
+def _one_controlled_step(model, steady, start, scheme):
+    """A controller, the reference output and one step of ``scheme`` with it in the loop."""
     K = _controller(k=3, seed=5, scale=50.0)
     y_ref = model.outputs(steady.v_inf)
-    x_K0 = np.zeros(3)
     tr = ts.simulate(
-        model,
-        start,
-        T=DT,
-        scheme="cnab2",
-        controller=K,
-        y_ref=y_ref,
-        linearize_about=steady.v_inf,
+        model, start, T=DT, scheme=scheme, controller=K, y_ref=y_ref, linearize_about=steady.v_inf
     )
+    return K, y_ref, tr
+
+
+def test_cnab2_step_with_controller_equals_the_monolithic_system(model, steady, start):
+    """One step against the coupled Crank-Nicolson system, assembled from public pieces."""
+    K, y_ref, tr = _one_controlled_step(model, steady, start, "cnab2")
+    x_K0 = np.zeros(3)
 
     prm = model.params
     g = model.lifting[model.dirichlet]
@@ -141,17 +141,7 @@ def test_cnab2_step_with_controller_equals_the_monolithic_system(model, steady, 
 
 def test_sbdf2_first_step_with_controller_equals_the_monolithic_system(model, steady, start):
     """The BDF1 start of 'sbdf2' against the coupled implicit Euler system."""
-    K = _controller(k=3, seed=5, scale=50.0)
-    y_ref = model.outputs(steady.v_inf)
-    tr = ts.simulate(
-        model,
-        start,
-        T=DT,
-        scheme="sbdf2",
-        controller=K,
-        y_ref=y_ref,
-        linearize_about=steady.v_inf,
-    )
+    K, y_ref, tr = _one_controlled_step(model, steady, start, "sbdf2")
     prm = model.params
     g = model.lifting[model.dirichlet]
     S = prm.nu * model.K + model.R / prm.eps
