@@ -157,8 +157,11 @@ def _residual(pencil, Z, B, C):
     return riccati_residual(pencil, Z, B, C, trans=True)
 
 
-def run_ours(pencil, B, C, *, tol, method):
-    """Solve the control equation with our ``radi`` or ``newton_adi``; return a row."""
+def run_ours(pencil, B, C, *, tol, method, label=None):
+    """Solve the control equation with our ``radi`` or ``newton_adi``; return a row.
+
+    ``label`` is appended to the solver's name (``"wakecontrol radi, tol 1e-12"``).
+    """
     from lowrank import newton_adi, radi
 
     solver = {"radi": radi, "newton_adi": newton_adi}[method]
@@ -168,7 +171,8 @@ def run_ours(pencil, B, C, *, tol, method):
         result = solver(pencil, B, C, trans=True, tol=tol)
     seconds = time.perf_counter() - start
     return {
-        "solver": f"wakecontrol {method}",
+        "solver": f"wakecontrol {method}" + (f", {label}" if label else ""),
+        "tol": tol,
         "seconds": seconds,
         "cpu_seconds": time.process_time() - cpu,
         "rank": int(result.Z.shape[1]),
@@ -211,8 +215,12 @@ def _put_sparse(arrays, name, M):
     arrays[f"{name}_indptr"], arrays[f"{name}_shape"] = M.indptr, np.array(M.shape)
 
 
-def run_pymess(python, *, kind, E, A, B, C, tol, J=None, K0=None, delta=-0.02):
-    """PyM.E.S.S. lrnm in its venv (subprocess, one BLAS thread); return a row."""
+def run_pymess(python, *, kind, E, A, B, C, tol, J=None, K0=None, delta=-0.02, timeout=None):
+    """PyM.E.S.S. lrnm in its venv (subprocess, one BLAS thread); return a row.
+
+    A run that takes longer than ``timeout`` seconds is stopped and gives a failed row
+    (on the external model lrnm does not converge, see the README).
+    """
     arrays = {"kind": kind, "B": B, "C": C, "trans": 1, "tol": tol, "delta": delta}
     _put_sparse(arrays, "E", E)
     _put_sparse(arrays, "A", A)
@@ -225,9 +233,22 @@ def run_pymess(python, *, kind, E, A, B, C, tol, J=None, K0=None, delta=-0.02):
         inp, out = Path(tmp) / "in.npz", Path(tmp) / "out.npz"
         np.savez(inp, **arrays)
         start, children = time.perf_counter(), resource.getrusage(resource.RUSAGE_CHILDREN)
-        proc = subprocess.run(
-            [python, str(RUNNER), str(inp), str(out)], env=env, capture_output=True, text=True
-        )
+        try:
+            proc = subprocess.run(
+                [python, str(RUNNER), str(inp), str(out)],
+                env=env,
+                capture_output=True,
+                text=True,
+                timeout=timeout,
+            )
+        except subprocess.TimeoutExpired:
+            return {
+                "solver": "PyM.E.S.S. 1.0 lrnm",
+                "ok": False,
+                "status": f"stopped after {timeout:.0f} s",
+                "message": f"lrnm did not finish within {timeout:.0f} s (--peer-timeout)",
+                "Z": np.zeros((A.shape[0], 0)),
+            }
         wall = time.perf_counter() - start
         after = resource.getrusage(resource.RUSAGE_CHILDREN)
         process_cpu = (after.ru_utime + after.ru_stime) - (children.ru_utime + children.ru_stime)
@@ -273,7 +294,7 @@ def _print_row(row, ref=None):
     )
 
 
-def bench_external(*, tol, nu, pymess):
+def bench_external(*, tol, nu, pymess, timeout=None):
     """The index-2 external model: ours against PyM.E.S.S. DAE2."""
     from benchmarks.external import external_model
     from lowrank import SaddlePointPencil, radi
@@ -307,6 +328,7 @@ def bench_external(*, tol, nu, pymess):
             C=ext.C,
             tol=tol,
             K0=np.ascontiguousarray(init.K.T),
+            timeout=timeout,
         )
         row["k0_seconds"], row["k0_cpu_seconds"] = k0_seconds, k0_cpu
         if row.get("ok", True):
@@ -343,17 +365,21 @@ def _warm_up():
         solver(SparsePencil(None, A), B, C, trans=True, tol=1e-8)
 
 
-def bench_fdm(*, tol, n0, pymess):
+def bench_fdm(*, tol, n0, pymess, timeout=None):
     """The ODE-type convection-diffusion problem: ours against pyMOR and PyM.E.S.S."""
     from lowrank import SparsePencil
 
     A, B, C = fdm_convection_diffusion(n0)
     E = sp.identity(A.shape[0], format="csr")
     rows = []
-    for method in ("radi", "newton_adi"):
+    # pyMOR's stopping test overshoots the tolerance (6e-13 for 1e-10), so RADI also runs
+    # to tol / 100, for a comparison at equal residual
+    for method, method_tol in (("radi", tol), ("radi", tol / 100), ("newton_adi", tol)):
+        label = None if method_tol == tol else f"tol {method_tol:.0e}"
         pencil = SparsePencil(None, A, cache_size=CACHE_SIZE)
-        print(f"fdm: wakecontrol {method} ...", flush=True)
-        rows.append(_finish(run_ours(pencil, B, C, tol=tol, method=method), pencil, B, C))
+        print(f"fdm: wakecontrol {method} to {method_tol:.0e} ...", flush=True)
+        row = run_ours(pencil, B, C, tol=method_tol, method=method, label=label)
+        rows.append(_finish(row, pencil, B, C))
     pencil = SparsePencil(None, A)
     if have_pymor():
         print("fdm: pyMOR RADI ...", flush=True)
@@ -365,7 +391,12 @@ def bench_fdm(*, tol, n0, pymess):
     else:
         print("fdm: PyM.E.S.S. lrnm ...", flush=True)
         rows.append(
-            _finish(run_pymess(pymess, kind="std", E=E, A=A, B=B, C=C, tol=tol), pencil, B, C)
+            _finish(
+                run_pymess(pymess, kind="std", E=E, A=A, B=B, C=C, tol=tol, timeout=timeout),
+                pencil,
+                B,
+                C,
+            )
         )
     return _record("fdm", B, C, rows, n0=n0)
 
@@ -473,7 +504,8 @@ def markdown_table(results):
         name = f"{res['problem']} (n = {res['n']}, m = {res['m']}, p = {res['p']})"
         for row in rows:
             if not row.get("ok", True):
-                lines.append(f"| {name} | {row['solver']} | failed | | | | |")
+                status = row.get("status", "failed")
+                lines.append(f"| {name} | {row['solver']} | {status} | | | | |")
                 continue
             ratio = f"{row['cpu_seconds'] / ref['cpu_seconds']:.2f}" if ref else ""
             lines.append(
@@ -507,6 +539,12 @@ def main(argv=None):
         default=20,
         help="grid of the small dense problem (SciPy CARE, AB13DD)",
     )
+    parser.add_argument(
+        "--peer-timeout",
+        type=float,
+        default=600.0,
+        help="seconds after which a PyM.E.S.S. run is stopped (it does not converge on external)",
+    )
     parser.add_argument("--out", default="results/peers.json")
     parser.add_argument("-v", "--verbose", action="store_true", help="log every iteration")
     args = parser.parse_args(argv)
@@ -531,9 +569,11 @@ def main(argv=None):
     _warm_up()
     for problem in args.problems:
         if problem == "external":
-            res = bench_external(tol=args.tol, nu=args.nu, pymess=pymess)
+            res = bench_external(
+                tol=args.tol, nu=args.nu, pymess=pymess, timeout=args.peer_timeout
+            )
         elif problem == "fdm":
-            res = bench_fdm(tol=args.tol, n0=args.n0, pymess=pymess)
+            res = bench_fdm(tol=args.tol, n0=args.n0, pymess=pymess, timeout=args.peer_timeout)
         else:
             res = bench_small(tol=args.tol, n0=args.n0_small)
         results["problems"].append(res)

@@ -191,12 +191,20 @@ class Pardiso:
     The pattern is structurally symmetric (see :class:`ShiftedSolver`), so the
     structurally symmetric matrix types are used (real 1, complex 3): METIS ordering,
     diagonal pivoting with pivot perturbation ``10^-13``; the perturbation is repaired
-    by the iterative refinement every direct solve does.  A factorization whose
-    handle is evicted from the cache is recycled for the next shift (numeric phase
-    only), so the number of analyses is bounded by the cache size; the binding cannot
-    share one analysis between factorizations alive at the same time.  MKL is linked
-    statically into the binding, so threadpoolctl does not see its threads; set
-    ``MKL_NUM_THREADS`` before the first import to limit them.
+    by the iterative refinement every direct solve does.  A factorization whose handle
+    is evicted from the cache is recycled for the next shift (numeric phase only), so
+    the number of analyses is bounded by the cache size; the binding cannot share one
+    analysis between factorizations alive at the same time.
+
+    Matrices without a zero diagonal entry (ODE-type pencils, no constraint block) get
+    PARDISO's two-level factorization (``iparm[23] = 1``): on a 5-point
+    convection-diffusion matrix with 10k unknowns its solves are 4x and its
+    refactorizations 1.4x faster, for 6 % more factor memory.  On the bordered
+    cylinder-wake matrices it is no faster (a level-2 LQG RADI run took as long) and
+    needs 7-15 % more memory, so they keep the classic algorithm.
+
+    MKL is linked statically into the binding, so threadpoolctl does not see its
+    threads; set ``MKL_NUM_THREADS`` before the first import to limit them.
 
     Parameters
     ----------
@@ -221,7 +229,8 @@ class Pardiso:
                 reuse.solver.refactor(K.data)
                 return _PardisoFactorization(reuse.solver, dtype, analyzed=False)
             mtype = pm.MTYPE_COMPLEX_STRUCT_SYM if is_complex else pm.MTYPE_REAL_STRUCT_SYM
-            iparm = {1: 2, 9: 13, 10: 0, 12: 0, **(self.iparm or {})}
+            two_level = int(np.all(K.diagonal() != 0))
+            iparm = {1: 2, 9: 13, 10: 0, 12: 0, 23: two_level, **(self.iparm or {})}
             solver = pm.PardisoSolver(K, mtype, iparms=iparm)
         except RuntimeError as err:
             raise np.linalg.LinAlgError(f"PARDISO: {err}") from err

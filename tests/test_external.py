@@ -1,6 +1,8 @@
 """The external FEniCS cylinder-wake model (data conventions, steady states, linearization)
 and the parts of the peers benchmark that run without the peers."""
 
+import time
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
@@ -189,3 +191,19 @@ def test_pymess_exchange_roundtrip(tmp_path):
 def test_missing_peer_is_reported(tmp_path, monkeypatch):
     monkeypatch.setenv("WAKECONTROL_PYMESS_PYTHON", str(tmp_path / "no" / "python"))
     assert peers.pymess_python() is None
+
+
+def test_peer_that_runs_too_long_is_stopped(tmp_path):
+    slow = tmp_path / "python"
+    slow.write_text("#!/bin/sh\nsleep 30\n")
+    slow.chmod(0o755)
+    A, B, C = peers.fdm_convection_diffusion(4)
+    start = time.perf_counter()
+    row = peers.run_pymess(str(slow), kind="std", E=A, A=A, B=B, C=C, tol=1e-10, timeout=1)
+    assert time.perf_counter() - start < 10
+    assert not row["ok"] and row["status"] == "stopped after 1 s"
+    row.pop("Z")
+    table = peers.markdown_table(
+        {"problems": [{"problem": "fdm", "n": 16, "m": 2, "p": 2, "rows": [row]}]}
+    )
+    assert "| stopped after 1 s |" in table

@@ -80,6 +80,22 @@ def test_pardiso_reuses_analysis():
     assert solver.analyses <= 2 * solver.cache_size
 
 
+@pytest.mark.skipif("pardiso" not in available_backends(), reason="py-mkl-pardiso missing")
+def test_pardiso_two_level_only_without_zero_diagonal():
+    K0, K1 = _family(5)
+    n_p = 5
+    J = sp.random(n_p, N, density=0.3, random_state=np.random.default_rng(6)) + sp.eye(n_p, N)
+    bordered = sp.bmat([[K0, J.T], [J, None]], format="csr")
+    mass = sp.bmat([[K1, None], [None, sp.csr_matrix((n_p, n_p))]], format="csr")
+    for K0_, K1_, two_level in ((K0, K1, 1), (bordered, mass, 0)):
+        solver = ShiftedSolver(K0_, K1_, backend="pardiso")
+        X = np.ones(K0_.shape[0])
+        V = solver.solve(-1 + 2j, X)
+        np.testing.assert_allclose((K0_ + (-1 + 2j) * K1_) @ V, X, atol=1e-12)
+        fact = next(iter(solver._cache.values()))[0]
+        assert fact.solver.get_iparm()[23] == two_level
+
+
 @pytest.mark.parametrize("backend", DIRECT)
 def test_singular_matrix_raises(backend):
     K0 = sp.csr_matrix(np.diag(np.r_[np.ones(N - 1), 0.0]))
