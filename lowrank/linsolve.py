@@ -106,6 +106,69 @@ class _Pattern:
         """
         return float((self._abs_sums[0] + abs(shift) * self._abs_sums[1]).max())
 
+    def ordering(self):
+        """Return a fill-reducing elimination order that puts no zero on a pivot, or None.
+
+        For matrices with structurally zero diagonal entries (the pressure block of a
+        bordered saddle-point matrix): METIS nested dissection on the pattern's graph,
+        then every unknown with a zero diagonal moved to just after one of its
+        neighbours, a different one for each (a greedy matching, earliest neighbour
+        first): every leading block is then structurally nonsingular, so no pivot is
+        zero unless by numerical cancellation (two pressures delayed behind the same
+        velocity would give an exactly singular 2 x 2 Schur block).  PARDISO's
+        own METIS ordering eliminates some pressures before all of their velocities and
+        has to perturb those exactly zero pivots (71 at level 2, 154 at level 4); this
+        order has none, 0-7 % less fill and one solve reaches a relative residual of
+        about 1e-12 instead of 1e-3.  ``order[k]`` is the unknown eliminated ``k``-th.
+        None for a matrix without zero diagonal entries, or without pymetis.  Computed
+        once per pattern (0.3 s at 22k unknowns, 1.4 s at 87k).
+        """
+        if not hasattr(self, "_ordering"):
+            self._ordering = self._delayed_nested_dissection()
+        return self._ordering
+
+    def _delayed_nested_dissection(self):
+        diagonal = self.indices == np.repeat(np.arange(self.N), np.diff(self.indptr))
+        zero = np.zeros(self.N, bool)
+        zero[self.indices[diagonal]] = self.data0[diagonal] == 0
+        if self.data1 is not None:
+            zero[self.indices[diagonal]] &= self.data1[diagonal] == 0
+        if not zero.any():
+            return None
+        try:
+            import pymetis
+        except ImportError:
+            return None
+        graph = sp.csr_matrix(
+            (np.ones(len(self.indices)), self.indices.copy(), self.indptr.copy()),
+            shape=(self.N, self.N),
+        )
+        graph.setdiag(0)
+        graph.eliminate_zeros()
+        order = np.asarray(
+            pymetis.nested_dissection(pymetis.CSRAdjacency(graph.indptr, graph.indices))[0]
+        )
+        position = np.empty(self.N)
+        position[order] = np.arange(self.N)
+        delayed = position.copy()
+        zero_rows = np.flatnonzero(zero)
+        rows = graph[zero_rows][:, ~zero].tocsr()
+        velocity_position = position[~zero]
+        matched = np.zeros(rows.shape[1], bool)
+        # greedily, in the order of their earliest neighbour, each zero-diagonal unknown
+        # gets its earliest neighbour not given to another one
+        neighbours = np.split(rows.indices, rows.indptr[1:-1])
+        earliest = [velocity_position[c].min() if c.size else np.inf for c in neighbours]
+        for k in np.argsort(earliest, kind="stable"):
+            free = neighbours[k][~matched[neighbours[k]]]
+            if free.size == 0:
+                continue
+            partner = free[np.argmin(velocity_position[free])]
+            matched[partner] = True
+            q = zero_rows[k]
+            delayed[q] = max(position[q], velocity_position[partner] + 0.5)
+        return np.lexsort((position, delayed)).astype(np.int64)
+
     def _scatter(self, K):
         K = sp.coo_matrix(K)
         data = np.zeros(len(self.indices), dtype=np.result_type(K.dtype, float))
@@ -154,9 +217,14 @@ class SuperLU:
     name = "superlu"
     transposes = True
     recycles = False  # factor ignores ``reuse``
+    orders = False  # and ``ordering``
 
-    def factor(self, K, reuse=None):
-        """Return the LU factorization of the CSR matrix K (``reuse`` is ignored)."""
+    def factor(self, K, reuse=None, ordering=None):
+        """Return the LU factorization of the CSR matrix K.
+
+        ``reuse`` and ``ordering`` are ignored: SuperLU orders the columns itself and
+        pivots, so zero diagonal entries need no special order.
+        """
         try:
             lu = spla.splu(
                 K.tocsc(),
@@ -218,29 +286,45 @@ class Pardiso:
     name = "pardiso"
     transposes = False  # the binding fixes iparm[11] per factorization
     recycles = True  # factor(K, reuse) keeps reuse's symbolic analysis
+    orders = True  # factor(K, ordering=...) eliminates in that order
 
-    def factor(self, K, reuse=None):
-        """Return a PARDISO factorization of the CSR matrix K."""
+    def factor(self, K, reuse=None, ordering=None):
+        """Return a PARDISO factorization of the CSR matrix K.
+
+        ``reuse``: a factorization of the same pattern whose analysis is kept (numeric
+        phase only, if its arithmetic matches); ``ordering``: the elimination order to
+        use instead of PARDISO's own (see :meth:`_Pattern.ordering`).
+        """
         pm = _pardiso_module()
+        binding = pm._mkl_pardiso
         is_complex = np.iscomplexobj(K.data)
         dtype = np.dtype(complex if is_complex else float)
+        values = np.ascontiguousarray(K.data, dtype=dtype)
         try:
             if reuse is not None and reuse.dtype == dtype:
-                reuse.solver.refactor(K.data)
-                return _PardisoFactorization(reuse.solver, dtype, analyzed=False)
+                reuse.solver.refactor_values(values)
+                return _PardisoFactorization(reuse.solver, dtype, reuse.pattern, analyzed=False)
             mtype = pm.MTYPE_COMPLEX_STRUCT_SYM if is_complex else pm.MTYPE_REAL_STRUCT_SYM
             two_level = int(np.all(K.diagonal() != 0))
-            iparm = {1: 2, 9: 13, 10: 0, 12: 0, 23: two_level, **(self.iparm or {})}
-            solver = pm.PardisoSolver(K, mtype, iparms=iparm)
+            iparm = {1: 2, 4: int(ordering is not None), 9: 13, 10: 0, 12: 0, 23: two_level}
+            solver = binding.PardisoSolver(mtype, 0)
+            for index, value in {**iparm, **(self.iparm or {})}.items():
+                solver.set_iparm(index, value)
+            pattern = (K.indptr.astype(np.int64), K.indices.astype(np.int64))
+            solver.set_pattern(ia=pattern[0], ja=pattern[1], n=K.shape[0])
+            if ordering is not None:
+                solver.set_perm(np.asarray(ordering, dtype=np.int64))
+            solver.factor(values)
         except RuntimeError as err:
             raise np.linalg.LinAlgError(f"PARDISO: {err}") from err
-        return _PardisoFactorization(solver, dtype, analyzed=True)
+        return _PardisoFactorization(solver, dtype, pattern, analyzed=True)
 
 
 class _PardisoFactorization:
-    def __init__(self, solver, dtype, analyzed):
+    def __init__(self, solver, dtype, pattern, analyzed):
         self.solver = solver
         self.dtype = dtype
+        self.pattern = pattern  # the index arrays the binding was given
         self.analyzed = analyzed
         iparm = solver.get_iparm()
         self.nbytes = 1024 * (iparm[15] + iparm[16])
@@ -357,7 +441,8 @@ class ShiftedSolver:
             if len(self._cache) >= self.cache_size:
                 reuse = self._evict(np.iscomplexobj(K.data))
             with _one_blas_thread():
-                fact = self.backend.factor(K, reuse)
+                ordering = self._pattern.ordering() if self.backend.orders else None
+                fact = self.backend.factor(K, reuse, ordering=ordering)
             self.factorizations += 1
             self.analyses += getattr(fact, "analyzed", True)
             self._cache[key] = (fact, K, self._pattern.norm(shift))

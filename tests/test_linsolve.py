@@ -135,6 +135,30 @@ def channel():
     return channel_problem(refine=2)
 
 
+@pytest.mark.skipif("pardiso" not in available_backends(), reason="py-mkl-pardiso missing")
+def test_pardiso_ordering_avoids_zero_pivots(channel):
+    K0, K1 = channel.bordered()
+    nv = channel.A.shape[0]
+    X = np.random.default_rng(7).standard_normal((K0.shape[0], 3))
+    perturbed = {}
+    for name, backend in (("ours", Pardiso()), ("pardiso's", Pardiso(iparm={4: 0}))):
+        solver = ShiftedSolver(K0, K1, backend=backend)
+        for shift in (-1 + 10j, -2.0):
+            V = solver.solve(shift, X)
+            np.testing.assert_allclose((K0 + shift * K1) @ V, X, atol=1e-11)
+        fact = next(iter(solver._cache.values()))[0]
+        perturbed[name] = fact.solver.get_iparm()[13], solver.refinements
+    order = ShiftedSolver(K0, K1)._pattern.ordering()
+    assert sorted(order) == list(range(K0.shape[0]))
+    # every pressure is eliminated after at least one of its velocities
+    position = np.argsort(order)
+    J = sp.csr_matrix(K0[nv:, :nv])
+    first = [position[J.indices[J.indptr[q] : J.indptr[q + 1]]].min() for q in range(J.shape[0])]
+    assert np.all(position[nv:] > first)
+    assert perturbed["ours"] == (0, 0)
+    assert perturbed["pardiso's"][0] > 0 and perturbed["pardiso's"][1] > 0
+
+
 @pytest.mark.parametrize("schur", ["lsc", "pcd"])
 def test_krylov_oseen_matches_direct(channel, schur):
     p = channel
