@@ -45,6 +45,7 @@ from lowrank.linsolve import (
 SHIFT, SHIFT2 = -1 + 10j, -1 + 11j
 KRYLOV_SHIFTS = [-1.0, -1 + 1j, -1 + 10j, -1 + 100j, -1 + 1000j]
 COLUMNS = 6
+AL_GAMMA = 0.1  # augmented-Lagrangian parameter (0.1: 13-30 iterations, ILU 3-5x nnz(F_gamma))
 
 
 @dataclass(frozen=True, eq=False)
@@ -58,6 +59,7 @@ class Problem:
     Mp: sp.csr_matrix | None = None
     Lp: sp.csr_matrix | None = None
     Fp: sp.csr_matrix | None = None
+    nu: float = 0.0  # viscosity, for the augmented-Lagrangian Schur complement
 
     @property
     def unknowns(self):
@@ -172,9 +174,8 @@ def channel_problem(refine=3, nu=1e-2):
     J = asm(divergence, basis_u, basis_p)[:, inner]
     outflow = basis_p.get_dofs("outlet").all()
     Mp, Lp, Fp = pcd_matrices(basis_p, wind, nu, outflow)
-    return Problem(
-        f"channel{refine}", sp.csr_matrix(E), sp.csr_matrix(A), sp.csr_matrix(J), Mp, Lp, Fp
-    )
+    E, A, J = (sp.csr_matrix(M) for M in (E, A, J))
+    return Problem(f"channel{refine}", E, A, J, Mp, Lp, Fp, nu)
 
 
 def cylinder_problem(level):
@@ -187,7 +188,8 @@ def cylinder_problem(level):
     wind = model.basis_u.interpolate(model.full_velocity(v))
     outflow = model.basis_p.get_dofs(model.mesh.boundaries["outlet"]).all()
     Mp, Lp, Fp = pcd_matrices(model.basis_p, wind, model.params.nu, outflow)
-    return Problem(f"cylinder level {level}", system.E, system.A, system.J, Mp, Lp, Fp)
+    nu = model.params.nu
+    return Problem(f"cylinder level {level}", system.E, system.A, system.J, Mp, Lp, Fp, nu)
 
 
 def external_problem(nu=1e-3):
@@ -408,6 +410,8 @@ def measure_krylov(
     options = Krylov(rtol=rtol, maxiter=maxiter, velocity=velocity)
     if schur == "pcd":
         options = replace(options, Mp=problem.Mp, Lp=problem.Lp, Fp=problem.Fp)
+    elif schur == "al":
+        options = replace(options, Mp=problem.Mp, Lp=problem.Lp, gamma=AL_GAMMA, nu=problem.nu)
     direct = ShiftedSolver(K0, K1, cache_size=1)
     rows = []
     for tr in trans:
@@ -504,7 +508,9 @@ def main(argv=None):
         default=None,
         help="default: -1 + {0, 1, 10, 100, 1000} i",
     )
-    parser.add_argument("--schur", nargs="*", default=["lsc", "pcd"], choices=["lsc", "pcd"])
+    parser.add_argument(
+        "--schur", nargs="*", default=["lsc", "pcd", "al"], choices=["lsc", "pcd", "al"]
+    )
     parser.add_argument("--skip-direct", action="store_true")
     parser.add_argument("--skip-krylov", action="store_true")
     parser.add_argument("--out", default="results/linsolve.json")
@@ -550,8 +556,8 @@ def main(argv=None):
         for problem in kproblems:
             print(f"Krylov on {problem.name} ({problem.unknowns} unknowns)", flush=True)
             combos = [("lsc", "ilu")] if "lsc" in args.schur else []
-            if problem.Mp is not None and "pcd" in args.schur:
-                combos.append(("pcd", "ilu"))
+            if problem.Mp is not None:
+                combos += [(schur, "ilu") for schur in ("pcd", "al") if schur in args.schur]
             if problem.unknowns < 10_000 and "lsc" in args.schur:
                 combos.append(("lsc", "amg"))
             for schur, velocity in combos:

@@ -597,13 +597,33 @@ class Krylov:
 
       .. math:: S^{-1} \approx -M_p^{-1} (F_p + \mathrm{shift}\, M_p) L_p^{-1}.
 
+    - AL (augmented Lagrangian, Benzi and Olshanskii 2006), from ``Mp`` (lumped:
+      ``W``) and ``Lp``, with ``gamma > 0``: ``K x = b`` has the same solution as
+      ``K_gamma x = b_gamma`` with the velocity block ``F_gamma = F - gamma J^T W^{-1} J``
+      (``A`` is negative definite in this package's sign convention) and
+      ``b_gamma = (b_v - gamma J^T W^{-1} b_p, b_p)``; its Schur complement has
+      ``S_gamma^{-1} = S^{-1} + gamma W^{-1}`` exactly, approximated as for Stokes
+      (Cahouet-Chabard) by
+
+      .. math:: S_\gamma^{-1} \approx (\nu + \gamma) W^{-1} - \mathrm{shift}\, L_p^{-1}.
+
+      FGMRES runs on the augmented system, and an outer loop on the true residual of
+      ``K`` guarantees ``rtol``.
+
     ``L`` and ``Lp`` get one smoothed-aggregation V-cycle (pyamg) each, ``Mp`` its lumped
-    diagonal.  PCD is used for the shifted family when ``Mp``, ``Lp``, ``Fp`` are all
-    given, LSC otherwise (and always for projections, whose velocity block is ``E``).
+    diagonal.  AL is used for the shifted family when ``gamma > 0`` (``Mp`` and ``Lp``
+    given), PCD when ``Mp``, ``Lp``, ``Fp`` are all given, LSC otherwise (and always for
+    projections, whose velocity block is ``E``).
     Both keep the high-frequency limit ``S^{-1} \approx -shift (J E^{-1} J^T)^{-1}``
     right, which is what large imaginary shifts need; Cahouet-Chabard does too but fails
     for Oseen.  The outer iteration is right-preconditioned flexible GMRES, so ``rtol``
     bounds the true residual.
+
+    On the cylinder wake with exact velocity solves LSC and PCD need 250-370 iterations
+    at shifts with ``|shift| <= 10`` (level 2) and grow with the mesh, AL with
+    ``gamma = 0.1`` 13-30 at every shift and level 0-4 (README, "Linear solver
+    backends").  ``F_gamma`` is four times denser than ``F`` and its ILU is as large as
+    the LU of the bordered matrix, so AL cuts the iterations, not the memory.
 
     Velocity block: ``velocity="ilu"`` (default) is SuperLU's threshold ILU of ``F``
     (memory about ``fill_factor`` times that of ``F``); ``velocity="amg"`` one pyamg
@@ -621,7 +641,11 @@ class Krylov:
     restart : int
         Krylov subspace size between restarts.
     Mp, Lp, Fp : (n_p, n_p) sparse matrices, optional
-        PCD matrices on the pressure space.
+        PCD matrices on the pressure space (AL needs ``Mp`` and ``Lp``).
+    gamma : float
+        AL augmentation parameter; 0 (default) means no augmentation.
+    nu : float
+        Viscosity, for the AL Schur complement (negligible for ``gamma >> nu``).
     velocity : {"ilu", "amg"}
     drop_tol, fill_factor : float
         ILU parameters (:func:`scipy.sparse.linalg.spilu`).
@@ -633,6 +657,8 @@ class Krylov:
     Mp: sp.spmatrix | None = None
     Lp: sp.spmatrix | None = None
     Fp: sp.spmatrix | None = None
+    gamma: float = 0.0
+    nu: float = 0.0
     velocity: str = "ilu"
     drop_tol: float = 1e-4
     fill_factor: float = 10.0
@@ -774,10 +800,18 @@ class KrylovSolver:
         self.iterations = []
         self._cache = OrderedDict()
         opt = self.options
+        self._al = K1 is not None and opt.gamma > 0
+        if self._al and (opt.Mp is None or opt.Lp is None):
+            raise ValueError("Krylov(gamma > 0) needs the pressure matrices Mp and Lp")
         self._pcd = K1 is not None and all(M is not None for M in (opt.Mp, opt.Lp, opt.Fp))
         if self.J.shape[0] == 0:
             return
-        if self._pcd:
+        if self._al:
+            self._W = np.asarray(sp.csr_matrix(opt.Mp).sum(axis=1)).ravel()
+            self._G = (self.J.T @ sp.diags(1 / self._W) @ self.J).tocsr()
+            self._pressure_zero = sp.csr_matrix((self.J.shape[0],) * 2)
+            self._Lp_inv = _approximate_inverse(opt.Lp, "amg")
+        elif self._pcd:
             self._Mp_inv = 1 / np.asarray(abs(opt.Mp).sum(axis=1)).ravel()
             self._Lp_inv = _approximate_inverse(opt.Lp, "amg")
         else:
@@ -793,6 +827,9 @@ class KrylovSolver:
     def _schur_inv(self, shift, F, trans):
         """Return ``r_p -> S^{-1} r_p`` for the Schur complement approximation."""
         opt = self.options
+        if self._al:
+            c = opt.nu + opt.gamma
+            return lambda r: c * r / self._W - shift * self._Lp_inv(r)
         if self._pcd:
             Fp = opt.Fp.T if trans else opt.Fp
             Fp = (Fp + shift * opt.Mp).tocsr()
@@ -810,6 +847,10 @@ class KrylovSolver:
             return self._cache[key]
         F = self.A if self.E is None or shift == 0 else self.A + shift * self.E
         F = sp.csr_matrix(F.T if trans else F)
+        K = self.matrix(shift, trans)
+        if self._al:  # the augmented system K_gamma and its velocity block F_gamma
+            F = F - self.options.gamma * self._G
+            K = (K - self.options.gamma * sp.block_diag([self._G, self._pressure_zero])).tocsr()
         F_inv = self.options.velocity_inverse(F)
         self.factorizations += 1
         nv = self.nv
@@ -823,10 +864,10 @@ class KrylovSolver:
                 y = S_inv(r[nv:])
                 return np.concatenate([F_inv(r[:nv] - Jt @ y), y])
 
-        self._cache[key] = apply
+        self._cache[key] = apply, K
         if len(self._cache) > self.cache_size:
             self._cache.popitem(last=False)
-        return apply
+        return apply, K
 
     def solve(self, shift, X, trans=False):
         """Solve ``K(shift) V = X`` (or its plain transpose) column by column with FGMRES.
@@ -842,14 +883,12 @@ class KrylovSolver:
         vector = X.ndim == 1
         X = X.reshape(X.shape[0], -1)
         K = self.matrix(shift, trans)
-        M = self._preconditioner(shift, trans)
+        M, K_solved = self._preconditioner(shift, trans)
         opt = self.options
         V = np.zeros(X.shape, dtype=np.result_type(K.dtype, X.dtype))
         for j in range(X.shape[1]):
             with _one_blas_thread():
-                V[:, j], its, res = _fgmres(
-                    K, X[:, j], M, rtol=opt.rtol, restart=opt.restart, maxiter=opt.maxiter
-                )
+                V[:, j], its, res = self._column(K, K_solved, M, X[:, j])
             self.iterations.append(its)
             logger.info(
                 "krylov shift %s column %d: %d iterations, residual %.1e", shift, j, its, res
@@ -863,6 +902,28 @@ class KrylovSolver:
                     res,
                 )
         return V[:, 0] if vector else V
+
+    def _column(self, K, K_solved, M, b):
+        """FGMRES on ``K_solved`` (``K`` or ``K_gamma``) until ``|b - K x| <= rtol |b|``.
+
+        Returns ``(x, iterations, relative residual)``.
+        """
+        opt, nv = self.options, self.nv
+        bnorm = np.linalg.norm(b)
+        x, r, its, res = 0, b, 0, 1.0 if bnorm else 0.0
+        while res > opt.rtol and its < opt.maxiter:
+            rhs = r.copy()
+            if self._al:
+                rhs[:nv] -= opt.gamma * (self.J.T @ (r[nv:] / self._W))
+            # the augmented residual differs from r: solve to half the tolerance
+            rtol = min(0.5, 0.5 * opt.rtol * bnorm / np.linalg.norm(rhs))
+            step, k, _ = _fgmres(
+                K_solved, rhs, M, rtol=rtol, restart=opt.restart, maxiter=opt.maxiter - its
+            )
+            x, its = x + step, its + k
+            r = b - K @ x
+            res = np.linalg.norm(r) / bnorm
+        return (x if its else np.zeros(b.shape, np.result_type(K.dtype, b.dtype))), its, res
 
 
 def shifted_solver(K0, K1=None, *, backend=None, nv=None, cache_size=8):

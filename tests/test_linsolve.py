@@ -159,12 +159,16 @@ def test_pardiso_ordering_avoids_zero_pivots(channel):
     assert perturbed["pardiso's"][0] > 0 and perturbed["pardiso's"][1] > 0
 
 
-@pytest.mark.parametrize("schur", ["lsc", "pcd"])
+@pytest.mark.parametrize("schur", ["lsc", "pcd", "al"])
 def test_krylov_oseen_matches_direct(channel, schur):
     p = channel
     K0, K1 = p.bordered()
-    pcd = {"Mp": p.Mp, "Lp": p.Lp, "Fp": p.Fp} if schur == "pcd" else {}
-    solver = shifted_solver(K0, K1, backend=Krylov(rtol=1e-10, **pcd), nv=p.A.shape[0])
+    options = {
+        "lsc": {},
+        "pcd": {"Mp": p.Mp, "Lp": p.Lp, "Fp": p.Fp},
+        "al": {"Mp": p.Mp, "Lp": p.Lp, "gamma": 0.1, "nu": 1e-2},
+    }[schur]
+    solver = shifted_solver(K0, K1, backend=Krylov(rtol=1e-10, **options), nv=p.A.shape[0])
     direct = shifted_solver(K0, K1, backend="superlu")
     x = np.random.default_rng(5).standard_normal(K0.shape[0])
     for shift in (-1 + 10j, -1 + 1000j):
@@ -174,6 +178,12 @@ def test_krylov_oseen_matches_direct(channel, schur):
             assert np.linalg.norm(V - ref) <= 1e-7 * np.linalg.norm(ref)
     assert solver.factorizations == 4
     assert all(0 < k < solver.options.maxiter for k in solver.iterations)
+
+
+def test_krylov_augmented_lagrangian_needs_pressure_matrices(channel):
+    K0, K1 = channel.bordered()
+    with pytest.raises(ValueError, match="Mp and Lp"):
+        Krylov(gamma=0.1).solver(K0, K1, nv=channel.A.shape[0])
 
 
 def test_krylov_pencil_and_not_converged(channel):
@@ -212,3 +222,22 @@ def test_backends_agree_on_the_external_model():
             for pencil in pencils.values():
                 got = pencil.solve_shifted(shift, X, trans)
                 assert np.linalg.norm(got - want) <= 1e-8 * np.linalg.norm(want)
+
+
+def test_krylov_augmented_lagrangian_on_the_cylinder_wake():
+    """LSC needs about 240 iterations here at level 0 and grows with the mesh, AL about 26."""
+    from benchmarks.linsolve import cylinder_problem
+
+    p = cylinder_problem(0)
+    K0, K1 = p.bordered()
+    nv = p.A.shape[0]
+    x = np.random.default_rng(8).standard_normal(K0.shape[0])
+    x[nv:] = 0
+    al = Krylov(rtol=1e-10, Mp=p.Mp, Lp=p.Lp, gamma=0.1, nu=1e-3)
+    solver = al.solver(K0, K1, nv=nv)
+    direct = ShiftedSolver(K0, K1)
+    for shift, trans in ((-1 + 10j, False), (-0.05 + 11.5j, True)):
+        V = solver.solve(shift, x, trans)
+        ref = direct.solve(shift, x, trans)
+        assert np.linalg.norm(V - ref) <= 1e-8 * np.linalg.norm(ref)
+    assert max(solver.iterations) <= 40
