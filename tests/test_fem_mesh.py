@@ -84,11 +84,12 @@ def test_meshing_keeps_the_signal_handlers():
     import signal
 
     caught = []
+    sigint = signal.getsignal(signal.SIGINT)  # SIG_IGN in a background job
     previous = signal.signal(signal.SIGTERM, lambda signum, frame: caught.append(signum))
     try:
         fem.cylinder_mesh(0, cache=False)  # gmsh resets SIGTERM in C
         os.kill(os.getpid(), signal.SIGTERM)
         assert caught == [signal.SIGTERM]
-        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+        assert signal.getsignal(signal.SIGINT) is sigint
     finally:
         signal.signal(signal.SIGTERM, previous)
