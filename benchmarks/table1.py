@@ -75,8 +75,9 @@ OPTIONS = {"riccati_tol": 1e-10, "gamma_rtol": 1e-4, "hinf_rtol": 1e-6, "gamma_f
 
 #: Rows computed by older code are recomputed (2: central controller with B_K = beta Y C^T;
 #: 3: filter equations to riccati_tol / 100, which older pairs are continued to;
-#: 4: controller at gamma_factor * gamma_MG instead of gamma_factor * gamma_l).
-_ROW_VERSION = 4
+#: 4: controller at gamma_factor * gamma_MG instead of gamma_factor * gamma_l;
+#: 5: the controller's pair solved afresh, not continued from the gamma search's).
+_ROW_VERSION = 5
 
 
 def _row_path(model, l, options):
@@ -166,15 +167,13 @@ def table1_row(
     stage("delta_hinf", t)
 
     t = time.perf_counter()
-    # The search's first pair, continued to riccati_tol (a new pair if the optimum lies
-    # above gamma_MG, which has not happened on the cylinder wake).
+    # A fresh pair at gamma_K, not the search's pair at gamma_K continued to riccati_tol:
+    # at l = 6 (level 2) a continued pair (residuals 2.3e-11 / 8.8e-13, both closed loops
+    # stable) gave a central controller with the unstable closed-loop eigenvalue 0.55,
+    # and a fresh one (rank 960 against 888) a stable loop.
     gamma_K = gamma_factor * max(gamma.gamma_mg, gamma.gamma)
-    stored = pairs.get(gamma_K)
-    pair = riccati_pair(
-        pencil, B, C, gamma=gamma_K, tol=riccati_tol, resume=stored, maxiter=riccati_maxiter
-    )
-    if pair is not stored:
-        pairs[gamma_K] = pair
+    pair = riccati_pair(pencil, B, C, gamma=gamma_K, tol=riccati_tol, maxiter=riccati_maxiter)
+    pairs[gamma_K] = pair  # replaces the search's pair at gamma_K
     K = central_controller(pencil, B, C, pair)
     loop = closed_loop_eigenvalues(exact_pencil, B, C, K, k=4, shifts=(0.0, 0.5 + 11j))
     stage("controller", t)
