@@ -120,8 +120,8 @@ class _Pattern:
         has to perturb those exactly zero pivots (71 at level 2, 154 at level 4); this
         order has none, 0-7 % less fill and one solve reaches a relative residual of
         about 1e-12 instead of 1e-3.  ``order[k]`` is the unknown eliminated ``k``-th.
-        None for a matrix without zero diagonal entries, or without pymetis.  Computed
-        once per pattern (0.3 s at 22k unknowns, 1.4 s at 87k).
+        None for a matrix without zero diagonal entries.  Computed once per pattern
+        (0.3 s at 22k unknowns, 1.4 s at 87k).
         """
         if not hasattr(self, "_ordering"):
             self._ordering = self._delayed_nested_dissection()
@@ -135,10 +135,8 @@ class _Pattern:
             zero[self.indices[diagonal]] &= self.data1[diagonal] == 0
         if not zero.any():
             return None
-        try:
-            import pymetis
-        except ImportError:
-            return None
+        import pymetis
+
         graph = sp.csr_matrix(
             (np.ones(len(self.indices)), self.indices.copy(), self.indptr.copy()),
             shape=(self.N, self.N),
@@ -264,7 +262,8 @@ class Pardiso:
     the number of analyses is bounded by the cache size; the binding cannot share one
     analysis between factorizations alive at the same time.
 
-    Matrices without a zero diagonal entry (ODE-type pencils, no constraint block) get
+    Matrices factorized without an ``ordering``, i.e. without a zero diagonal entry
+    (ODE-type pencils, no constraint block, see :meth:`_Pattern.ordering`), get
     PARDISO's two-level factorization (``iparm[23] = 1``): on a 5-point
     convection-diffusion matrix with 10k unknowns its solves are 4x and its
     refactorizations 1.4x faster, for 6 % more factor memory.  On the bordered
@@ -305,8 +304,8 @@ class Pardiso:
                 reuse.solver.refactor_values(values)
                 return _PardisoFactorization(reuse.solver, dtype, reuse.pattern, analyzed=False)
             mtype = pm.MTYPE_COMPLEX_STRUCT_SYM if is_complex else pm.MTYPE_REAL_STRUCT_SYM
-            two_level = int(np.all(K.diagonal() != 0))
-            iparm = {1: 2, 4: int(ordering is not None), 9: 13, 10: 0, 12: 0, 23: two_level}
+            ours = int(ordering is not None)  # else: no zero pivots, two-level
+            iparm = {1: 2, 4: ours, 9: 13, 10: 0, 12: 0, 23: 1 - ours}
             solver = binding.PardisoSolver(mtype, 0)
             for index, value in {**iparm, **(self.iparm or {})}.items():
                 solver.set_iparm(index, value)
@@ -806,15 +805,14 @@ class KrylovSolver:
         self._pcd = K1 is not None and all(M is not None for M in (opt.Mp, opt.Lp, opt.Fp))
         if self.J.shape[0] == 0:
             return
+        if self._al or self._pcd:
+            self._W = np.asarray(abs(opt.Mp).sum(axis=1)).ravel()  # lumped pressure mass
+            self._Lp_inv = _approximate_inverse(opt.Lp, "amg")
         if self._al:
-            self._W = np.asarray(sp.csr_matrix(opt.Mp).sum(axis=1)).ravel()
             self._G = (self.J.T @ sp.diags(1 / self._W) @ self.J).tocsr()
-            self._pressure_zero = sp.csr_matrix((self.J.shape[0],) * 2)
-            self._Lp_inv = _approximate_inverse(opt.Lp, "amg")
-        elif self._pcd:
-            self._Mp_inv = 1 / np.asarray(abs(opt.Mp).sum(axis=1)).ravel()
-            self._Lp_inv = _approximate_inverse(opt.Lp, "amg")
-        else:
+            zero = sp.csr_matrix((self.J.shape[0],) * 2)
+            self._augmentation = (opt.gamma * sp.block_diag([self._G, zero])).tocsr()
+        elif not self._pcd:
             Q = (self.A if self.E is None else self.E).diagonal()
             self._Qinv = sp.diags(1 / Q)
             self._L_inv = _approximate_inverse(self.J @ self._Qinv @ self.J.T, "amg")
@@ -834,8 +832,8 @@ class KrylovSolver:
             Fp = opt.Fp.T if trans else opt.Fp
             Fp = (Fp + shift * opt.Mp).tocsr()
             if trans:
-                return lambda r: -self._Lp_inv(Fp @ (self._Mp_inv * r))
-            return lambda r: -self._Mp_inv * (Fp @ self._Lp_inv(r))
+                return lambda r: -self._Lp_inv(Fp @ (r / self._W))
+            return lambda r: -(Fp @ self._Lp_inv(r)) / self._W
         J, Qinv = self.J, self._Qinv
         middle = (J @ Qinv @ F @ Qinv @ J.T).tocsr()
         return lambda r: -self._L_inv(middle @ self._L_inv(r))
@@ -850,7 +848,7 @@ class KrylovSolver:
         K = self.matrix(shift, trans)
         if self._al:  # the augmented system K_gamma and its velocity block F_gamma
             F = F - self.options.gamma * self._G
-            K = (K - self.options.gamma * sp.block_diag([self._G, self._pressure_zero])).tocsr()
+            K = K - self._augmentation
         F_inv = self.options.velocity_inverse(F)
         self.factorizations += 1
         nv = self.nv
