@@ -1,0 +1,176 @@
+r"""Finite-difference flow models with a known discretization, for solver tests.
+
+:func:`mac_stokes` is the marker-and-cell (MAC) scheme of Harlow and Welch, "Numerical
+calculation of time-dependent viscous incompressible flow of fluid with free surface",
+Phys. Fluids 8 (1965), on the unit square: a Stokes or Oseen index-2 pencil
+``E v' = A v + J^T p, 0 = J v`` with a few localized inputs and outputs, a saddle-point
+system of a different kind than the Taylor-Hood matrices of ``fem`` (integer stencils,
+exact cancellations, a divergence with four entries per row).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+__all__ = ["mac_stokes"]
+
+PATCH_HALF_WIDTH = 0.08  # half side of the square actuator and sensor patches
+
+
+def _second_difference(size, ghost):
+    """Return the 1-D second difference ``u[i-1] - 2 u[i] + u[i+1]`` (CSR).
+
+    The values beyond both ends are ``ghost`` times the end value (0: the wall lies on
+    the grid, -1: half a cell beyond the end, no-slip by reflection).
+    """
+    T = sp.diags([np.ones(size - 1), -2.0 * np.ones(size), np.ones(size - 1)], [-1, 0, 1])
+    return sp.csr_matrix(T + sp.diags([[ghost] + [0.0] * (size - 2) + [ghost]], [0]))
+
+
+def _first_differences(size, ghost):
+    """Return the 1-D backward and forward differences ``u[i] - u[i-1]``, ``u[i+1] - u[i]``.
+
+    Ends as in :func:`_second_difference`.
+    """
+    ones = np.ones(size)
+    backward = sp.diags([-ones[1:], ones], [-1, 0]).tolil()
+    forward = sp.diags([-ones, ones[1:]], [0, 1]).tolil()
+    backward[0, 0] -= ghost
+    forward[-1, -1] += ghost
+    return sp.csr_matrix(backward), sp.csr_matrix(forward)
+
+
+def _component(n, h, normal_x, points, nu, wind, convection):
+    """Return ``nu L - N(w)`` on one velocity component, lexicographic (x fastest).
+
+    ``normal_x``: the component is normal to the walls x = 0, 1 (u: n - 1 unknowns in
+    x, n in y; v the other way round).  No-slip: the normal walls lie on the grid
+    (value 0 there), the tangential ones half a cell beyond the last unknown (ghost
+    value minus the unknown's).
+    """
+    ghosts = (0.0, -1.0) if normal_x else (-1.0, 0.0)
+    sizes = (n - 1, n) if normal_x else (n, n - 1)
+    Ix, Iy = sp.identity(sizes[0]), sp.identity(sizes[1])
+    laplacian = sp.kron(Iy, _second_difference(sizes[0], ghosts[0])) + sp.kron(
+        _second_difference(sizes[1], ghosts[1]), Ix
+    )
+    A = (nu / h**2) * laplacian
+    if wind is None:
+        return sp.csr_matrix(A)
+    w = [np.broadcast_to(np.asarray(c, dtype=float), points[0].shape) for c in wind(*points)]
+    for k, (size, ghost) in enumerate(zip(sizes, ghosts, strict=True)):
+        backward, forward = _first_differences(size, ghost)
+        backward, forward = (
+            (sp.kron(Iy, backward), sp.kron(Iy, forward))
+            if k == 0
+            else (sp.kron(backward, Ix), sp.kron(forward, Ix))
+        )
+        if convection == "central":
+            A = A - sp.diags(w[k] / (2 * h)) @ (backward + forward)
+        else:  # upwind: the difference towards where the wind comes from
+            A = A - sp.diags(np.maximum(w[k], 0) / h) @ backward
+            A = A - sp.diags(np.minimum(w[k], 0) / h) @ forward
+    return sp.csr_matrix(A)
+
+
+def _patch_columns(x, y, centres, h):
+    """Return (len(x), len(centres)) indicators of the points in square patches.
+
+    A patch holds the points within ``max(PATCH_HALF_WIDTH, h)`` of its centre in both
+    coordinates (so coarse grids get points too).
+    """
+    r = max(PATCH_HALF_WIDTH, h) * (1 + 1e-12)
+    columns = [(np.abs(x - cx) <= r) & (np.abs(y - cy) <= r) for cx, cy in centres]
+    return np.array(columns, dtype=float).T
+
+
+def mac_stokes(n_cells, *, nu=1.0, wind=None, convection="central", m=5, p=5):
+    r"""Return the MAC (Harlow and Welch 1965) Stokes or Oseen pencil on the unit square.
+
+    Uniform ``n x n`` cells of width ``h = 1 / n``; velocities on the cell faces (``u``
+    at the vertical faces ``(i h, (j + 1/2) h)``, ``v`` at the horizontal faces
+    ``((i + 1/2) h, j h)``), pressures at the cell centres.  No-slip walls are
+    eliminated: the wall-normal component is zero on the wall faces, the tangential
+    one is reflected across the wall (ghost value ``-u``).  The system
+
+    .. math:: E \dot v = A v + J^T p + B f, \quad 0 = J v, \quad y = C v
+
+    has ``E = I``, ``A = nu L - N(w)`` with ``L`` the 5-point Laplacian of each
+    component and ``N(w) u = (w . grad) u`` the discrete convection by a given wind
+    ``w`` (evaluated at each velocity unknown; central or first-order upwind
+    differences), and ``J`` the discrete divergence ``(u_e - u_w + v_n - v_s) / h`` of
+    every cell but the first (cell ``(0, 0)``, whose row is the negated sum of the
+    others: ``J^T`` annihilates constant pressures, so all ``n^2`` rows have rank
+    ``n^2 - 1``).  For ``wind=None`` (Stokes) ``A`` is symmetric negative definite.
+
+    Inputs: ``m`` horizontal body forces, each the indicator of the ``u`` unknowns in a
+    square patch (half side ``max(0.08, h)``) centred on the line ``y = 1/4``;
+    outputs: ``p`` averages of ``v`` over such patches on ``y = 3/4``; centres at
+    ``x = 0.2 ... 0.8`` evenly (0.5 for a single one).
+
+    Parameters
+    ----------
+    n_cells : int
+        Cells per side, at least 3.
+    nu : float
+        Viscosity, positive.
+    wind : callable or None
+        ``wind(x, y) -> (w1, w2)`` for arrays of points (scalars broadcast); None for
+        Stokes.
+    convection : {"central", "upwind"}
+        Differences of the convection term (ignored for Stokes).
+    m, p : int
+        Numbers of inputs and outputs, positive.
+
+    Returns
+    -------
+    E, A : (n_v, n_v) scipy.sparse.csr_matrix
+        ``n_v = 2 n (n - 1)`` (``n (n - 1)`` values of ``u`` first, then of ``v``, each
+        lexicographic with x fastest); 19,800 for ``n = 100``.
+    J : (n^2 - 1, n_v) scipy.sparse.csr_matrix
+        Full row rank; 9,999 rows for ``n = 100``.
+    B : (n_v, m) ndarray
+    C : (p, n_v) ndarray
+    """
+    if not (isinstance(n_cells, int | np.integer) and n_cells >= 3):
+        raise ValueError(f"n_cells must be an integer >= 3, got {n_cells!r}")
+    if not nu > 0:
+        raise ValueError(f"nu must be positive, got {nu}")
+    if convection not in ("central", "upwind"):
+        raise ValueError(f"convection must be 'central' or 'upwind', got {convection!r}")
+    for name, k in (("m", m), ("p", p)):
+        if not (isinstance(k, int | np.integer) and k >= 1):
+            raise ValueError(f"{name} must be a positive integer, got {k!r}")
+    if wind is not None and not callable(wind):
+        raise TypeError(f"wind must be a callable wind(x, y) -> (w1, w2) or None, got {wind!r}")
+    n = int(n_cells)
+    h = 1.0 / n
+    faces, centres = np.arange(1, n) * h, (np.arange(n) + 0.5) * h
+    u_points = [c.ravel() for c in np.meshgrid(faces, centres)]  # x fastest
+    v_points = [c.ravel() for c in np.meshgrid(centres, faces)]
+    A = sp.block_diag(
+        [
+            _component(n, h, True, u_points, nu, wind, convection),
+            _component(n, h, False, v_points, nu, wind, convection),
+        ],
+        format="csr",
+    )
+    # cell i of a row of n cells: east face i + 1 minus west face i (wall faces dropped)
+    face_difference = sp.diags([-np.ones(n - 1), np.ones(n - 1)], [-1, 0], shape=(n, n - 1))
+    divergence = sp.hstack(
+        [sp.kron(sp.identity(n), face_difference), sp.kron(face_difference, sp.identity(n))]
+    )
+    J = sp.csr_matrix(divergence / h)[1:]
+    n_u = n * (n - 1)
+    E = sp.identity(2 * n_u, format="csr")
+
+    def spread(k, y):
+        return [(x, y) for x in (np.linspace(0.2, 0.8, k) if k > 1 else [0.5])]
+
+    B = np.zeros((2 * n_u, m))
+    B[:n_u] = _patch_columns(*u_points, spread(m, 0.25), h)
+    sensors = _patch_columns(*v_points, spread(p, 0.75), h)
+    C = np.zeros((p, 2 * n_u))
+    C[:, n_u:] = (sensors / sensors.sum(axis=0)).T
+    return E, A, J, B, C
