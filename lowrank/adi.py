@@ -25,6 +25,7 @@ import time
 
 import numpy as np
 
+from ._checks import check_count, check_factor, check_tolerance
 from .residuals import gram_norm
 from .results import LyapunovResult, not_converged
 from .shifts import check_shifts, projection_shifts, solve_nearby
@@ -32,19 +33,6 @@ from .shifts import check_shifts, projection_shifts, solve_nearby
 __all__ = ["lradi"]
 
 logger = logging.getLogger(__name__)
-
-
-def _check_factor(F, n, name):
-    F = np.asarray(F)
-    if F.ndim == 1:
-        F = F[:, None]
-    if F.ndim != 2 or F.shape[0] != n:
-        raise ValueError(f"{name} has shape {F.shape}, expected ({n}, k)")
-    if np.iscomplexobj(F):
-        raise ValueError(f"{name} must be real")
-    if not np.all(np.isfinite(F)):
-        raise ValueError(f"{name} has non-finite entries")
-    return np.array(F, dtype=float)
 
 
 def _initial_shifts(pencil, W0, trans):
@@ -80,13 +68,13 @@ def lradi(
     Parameters
     ----------
     pencil : Pencil
-    B : (n, m) ndarray
-        Factor of the constant term, unprojected.
+    B : (n, m) or (n,) ndarray
+        Factor of the constant term, unprojected; 1-D is one column.
     trans : bool
     tol : float
-        Relative residual ``||W^T W||_F / ||W_0^T W_0||_F`` to reach.
+        Relative residual ``||W^T W||_F / ||W_0^T W_0||_F`` to reach, in (0, 1).
     maxiter : int
-        Maximal number of ADI steps (a complex pair counts two).
+        Maximal number of ADI steps (a complex pair counts two), positive.
     shifts : 'projection' or array_like of complex
         Adaptive projection shifts, or fixed shifts used cyclically (one per conjugate
         pair, open left half-plane).
@@ -101,10 +89,15 @@ def lradi(
 
     Raises
     ------
+    ValueError
+        For ``B`` of another shape, complex or non-finite, ``tol`` outside (0, 1) or a
+        ``maxiter`` that is not a positive integer.
     ConvergenceError
         Carrying the partial result, unless ``warn``.
     """
-    W0 = pencil.project(_check_factor(B, pencil.n, "B"))
+    tol = check_tolerance(tol, "tol")
+    maxiter = check_count(maxiter, "maxiter")
+    W0 = pencil.project(check_factor(B, (pencil.n, "m"), "B"))
     return _lradi(
         pencil,
         W0,

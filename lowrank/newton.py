@@ -44,7 +44,8 @@ import time
 import numpy as np
 import scipy.linalg as sla
 
-from .adi import _check_factor, _lradi
+from ._checks import check_count, check_factor, check_tolerance
+from .adi import _lradi
 from .eigs import rightmost_eigenvalues
 from .pencils import LowRankUpdate
 from .radi import radi, riccati_factors
@@ -216,15 +217,19 @@ def newton_adi(
     Parameters
     ----------
     pencil : Pencil
-    B : (n, m) ndarray
-    C : (p, n) ndarray
+    B : (n, m) or (n,) ndarray
+        1-D is one column.
+    C : (p, n) or (n,) ndarray
+        1-D is one row.
     beta : float
         In (0, 1].
     trans : bool
     tol : float
-        Relative Frobenius residual (w.r.t. the projected constant term) to reach.
+        Relative Frobenius residual (w.r.t. the projected constant term) to reach, in
+        (0, 1), as ``init_tol`` and ``forcing``.
     maxiter : int
-        Maximal number of Newton steps.
+        Maximal number of Newton steps, positive, as ``inner_maxiter`` and
+        ``num_shifts``.
     K0 : (n, m) or (n, p) ndarray or 'bernoulli', optional
         Stabilizing initial feedback in the units of the result's ``K`` (closed loop
         ``A - beta B K0^T`` or ``A - beta K0 C``); ``'bernoulli'`` computes it by
@@ -262,11 +267,21 @@ def newton_adi(
 
     Raises
     ------
+    ValueError
+        For ``B``, ``C`` or ``K0`` of another shape, complex or non-finite, ``beta``
+        outside (0, 1], a tolerance outside (0, 1) or a count that is not a positive
+        integer.
     ConvergenceError
         Carrying the partial result, unless ``warn``.
     """
     start = time.perf_counter()
     F, G, beta = riccati_factors(pencil, B, C, beta, trans)
+    tol = check_tolerance(tol, "tol")
+    init_tol = check_tolerance(init_tol, "init_tol")
+    forcing = check_tolerance(forcing, "forcing")
+    maxiter = check_count(maxiter, "maxiter")
+    inner_maxiter = check_count(inner_maxiter, "inner_maxiter")
+    num_shifts = check_count(num_shifts, "num_shifts")
     factorizations0 = pencil.factorizations
     n, g = pencil.n, G.shape[1]
     W0 = pencil.project(F)
@@ -286,7 +301,7 @@ def newton_adi(
         init = radi(pencil, B, C, beta=beta, trans=trans, tol=init_tol)
         K, Z, Rk = _from_radi(init, beta)
     else:
-        K = np.sqrt(beta) * pencil.project(_check_factor(K0, n, "K0"))
+        K = np.sqrt(beta) * pencil.project(check_factor(K0, (n, "k"), "K0"))
         if K.shape[1] != g:
             raise ValueError(f"K0 has {K.shape[1]} columns, expected {g}")
     timings["init"] = time.perf_counter() - t0

@@ -34,7 +34,7 @@ import time
 import numpy as np
 import scipy.linalg as sla
 
-from .adi import _check_factor
+from ._checks import check_beta, check_count, check_factor, check_tolerance
 from .residuals import gram_norm
 from .results import RiccatiResult, not_converged
 from .shifts import check_shifts, gap_shift, hamiltonian_shift, projection_shifts, solve_nearby
@@ -44,27 +44,11 @@ __all__ = ["radi", "check_beta"]
 logger = logging.getLogger(__name__)
 
 
-def check_beta(beta):
-    """Return beta as a float after checking that it lies in (0, 1]."""
-    beta = float(beta)
-    if not 0 < beta <= 1:
-        raise ValueError(
-            f"beta must lie in (0, 1], got {beta}; for the normalized H-inf pair use "
-            "beta = 1 - gamma**-2 with gamma > 1"
-        )
-    return beta
-
-
 def riccati_factors(pencil, B, C, beta, trans):
     """Return the checked, unprojected ``F`` and scaled ``G`` of the common form."""
     n = pencil.n
-    B = _check_factor(B, n, "B")
-    C = np.asarray(C)
-    if C.ndim == 1:
-        C = C[None, :]
-    if C.ndim != 2 or C.shape[1] != n:
-        raise ValueError(f"C has shape {C.shape}, expected (p, {n})")
-    Ct = _check_factor(C.T, n, "C^T")
+    B = check_factor(B, (n, "m"), "B")
+    Ct = check_factor(C, ("p", n), "C").T
     beta = check_beta(beta)
     F, G = (Ct, B) if trans else (B, Ct)
     return F, np.sqrt(beta) * G, beta
@@ -106,16 +90,18 @@ def radi(
     Parameters
     ----------
     pencil : Pencil
-    B : (n, m) ndarray
-    C : (p, n) ndarray
+    B : (n, m) or (n,) ndarray
+        1-D is one column.
+    C : (p, n) or (n,) ndarray
+        1-D is one row.
     beta : float
         In (0, 1]; 1 for LQG, ``1 - gamma**-2`` for the normalized H-inf pair.
     trans : bool
     tol : float
         Relative residual ``||R^T R||_F / ||R_0^T R_0||_F`` to reach (``R_0`` the projected
-        constant factor).
+        constant factor), in (0, 1).
     maxiter : int
-        Maximal number of RADI steps (a complex pair counts two).
+        Maximal number of RADI steps (a complex pair counts two), positive.
     shifts : {'hamiltonian', 'projection'} or array_like of complex
         Residual-Hamiltonian shifts (BBKS 2018, Sec. 4.5; default), mirrored projection
         shifts of the closed-loop pencil, or fixed shifts used cyclically.
@@ -149,6 +135,10 @@ def radi(
 
     Raises
     ------
+    ValueError
+        For ``B`` or ``C`` of another shape, complex or non-finite, ``beta`` outside
+        (0, 1], ``tol`` outside (0, 1), a ``maxiter`` or ``subspace_blocks`` that is not a
+        positive integer, or a zero constant term.
     ConvergenceError
         Carrying the partial result, unless ``warn``.
 
@@ -174,6 +164,9 @@ def radi(
     """
     start = time.perf_counter()
     F, G, beta = riccati_factors(pencil, B, C, beta, trans)
+    tol = check_tolerance(tol, "tol")
+    maxiter = check_count(maxiter, "maxiter")
+    subspace_blocks = check_count(subspace_blocks, "subspace_blocks")
     factorizations0 = pencil.factorizations
     n, g = pencil.n, G.shape[1]
     R = pencil.project(F)

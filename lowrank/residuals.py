@@ -20,6 +20,8 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg as sla
 
+from ._checks import check_beta, check_factor
+
 __all__ = [
     "factored_norm",
     "gram_norm",
@@ -28,12 +30,18 @@ __all__ = [
 ]
 
 
+def _check_ord(ord):
+    if isinstance(ord, bool) or not (
+        (isinstance(ord, str) and ord == "fro") or (not isinstance(ord, str) and ord == 2)
+    ):
+        raise ValueError(f"ord must be 'fro' or 2, got {ord!r}")
+
+
 def _norm(S, ord):
+    _check_ord(ord)
     if ord == "fro":
         return float(np.linalg.norm(S, "fro"))
-    if ord == 2:
-        return float(np.max(np.abs(np.linalg.eigvalsh((S + S.T) / 2)), initial=0.0))
-    raise ValueError(f"ord must be 'fro' or 2, got {ord!r}")
+    return float(np.max(np.abs(np.linalg.eigvalsh((S + S.T) / 2)), initial=0.0))
 
 
 def factored_norm(U, M, *, ord="fro"):
@@ -49,6 +57,7 @@ def factored_norm(U, M, *, ord="fro"):
     -------
     float
     """
+    _check_ord(ord)
     if U.shape[1] == 0:
         return 0.0
     R = sla.qr(U, mode="r", check_finite=False)[0][: U.shape[1]]
@@ -84,8 +93,9 @@ def lyapunov_residual(pencil, Z, B, *, trans=False, ord="fro", relative=True):
     ----------
     pencil : Pencil
     Z : (n, r) ndarray
-    B : (n, m) ndarray
-        Factor of the constant term (unprojected).
+        Real and finite, as every factor (checked, never reshaped).
+    B : (n, m) or (n,) ndarray
+        Factor of the constant term (unprojected); 1-D is one column.
     trans : bool
     ord : {'fro', 2}
     relative : bool
@@ -94,6 +104,12 @@ def lyapunov_residual(pencil, Z, B, *, trans=False, ord="fro", relative=True):
     Returns
     -------
     float
+
+    Raises
+    ------
+    ValueError
+        For a factor of another shape, complex or non-finite entries, an unknown
+        ``ord``, or ``relative`` with a zero constant term.
     """
     return riccati_residual(
         pencil, Z, None, B, beta=0.0, trans=trans, ord=ord, relative=relative, _lyap=True
@@ -115,9 +131,13 @@ def riccati_residual(
     ----------
     pencil : Pencil
     Z : (n, r) ndarray
-    B : (n, m) ndarray
-    C : (p, n) ndarray
+        Real and finite, as every factor (checked, never reshaped).
+    B : (n, m) or (n,) ndarray
+        1-D is one column.
+    C : (p, n) or (n,) ndarray
+        1-D is one row.
     beta : float
+        In [0, 1] (0: the Lyapunov equation).
     trans : bool
     ord : {'fro', 2}
     relative : bool
@@ -127,14 +147,24 @@ def riccati_residual(
     Returns
     -------
     float
+
+    Raises
+    ------
+    ValueError
+        For a factor of another shape (``B.T`` or a flattened ``C`` are not accepted),
+        complex or non-finite entries, ``beta`` outside [0, 1], an unknown ``ord``, or
+        ``relative`` with a zero constant term.
     """
-    Z = np.asarray(Z, dtype=float).reshape(pencil.n, -1)
+    n = pencil.n
+    _check_ord(ord)
+    beta = check_beta(beta, zero=True)
+    Z = check_factor(Z, (n, "r"), "Z")
     if _lyap:
-        F = np.asarray(C, dtype=float).reshape(pencil.n, -1)
-        G = np.zeros((pencil.n, 0))
+        F = check_factor(C, (n, "m"), "B")
+        G = np.zeros((n, 0))
     else:
-        B = np.asarray(B, dtype=float).reshape(pencil.n, -1)
-        Ct = np.asarray(C, dtype=float).T.reshape(pencil.n, -1)
+        B = check_factor(B, (n, "m"), "B")
+        Ct = check_factor(C, ("p", n), "C").T
         F, G = (Ct, B) if trans else (B, Ct)
     r, f = Z.shape[1], F.shape[1]
     calAZ, calEZ = _forms(pencil, Z, trans)
@@ -147,5 +177,11 @@ def riccati_residual(
     M[2 * r :, 2 * r :] = np.eye(f)
     norm = factored_norm(U, M, ord=ord)
     if relative:
-        norm /= gram_norm(U[:, 2 * r :], ord=ord)
+        scale = gram_norm(U[:, 2 * r :], ord=ord)
+        if scale == 0:
+            raise ValueError(
+                "the (projected) constant term is zero, a relative residual is undefined; "
+                "pass relative=False"
+            )
+        norm /= scale
     return norm

@@ -24,6 +24,7 @@ closing the loop with positive feedback, ``u = K (y - y_ref)``.
 from __future__ import annotations
 
 import logging
+import numbers
 import time
 from dataclasses import dataclass, field
 
@@ -32,6 +33,7 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 from scipy.optimize import brentq
 
+from ._checks import check_count, check_tolerance
 from .eigs import rightmost_eigenvalues
 from .hinf import hinf_norm
 from .pencils import LowRankUpdate, SaddlePointPencil, SparsePencil
@@ -145,9 +147,23 @@ class FullOrderController(_ControllerPorts):
 
 
 def _beta(gamma):
+    """Return ``beta = 1 - gamma^-2`` of the pair for ``gamma`` (1 for LQG, ``+inf``).
+
+    Raises
+    ------
+    ValueError
+        Unless ``gamma`` is ``+inf`` or a finite real number larger than 1.
+    """
+    if isinstance(gamma, bool) or not isinstance(gamma, numbers.Real):
+        raise ValueError(f"gamma must be a real number, got {gamma!r}")
     gamma = float(gamma)
-    if not gamma > 1:
-        raise ValueError(f"gamma must be larger than 1 (beta = 1 - gamma^-2 > 0), got {gamma}")
+    if gamma == np.inf:
+        return 1.0
+    if not gamma > 1:  # also -inf and nan
+        raise ValueError(
+            f"gamma must be +inf (the LQG pair) or a finite number larger than 1 "
+            f"(beta = 1 - gamma^-2 must be positive), got {gamma}"
+        )
     return 1.0 - gamma**-2
 
 
@@ -199,11 +215,12 @@ def riccati_pair(
     B : (n, m) ndarray
     C : (p, n) ndarray
     gamma : float
-        ``inf`` for LQG (``beta = 1``), else ``beta = 1 - gamma^-2`` (normalized H-inf).
+        ``+inf`` for LQG (``beta = 1``), else a finite ``gamma > 1`` with ``beta = 1 -
+        gamma^-2`` (normalized H-inf).
     tol : float
-        Relative residual of the control equation (RADI).
+        Relative residual of the control equation (RADI), in (0, 1).
     filter_tol : float, optional
-        Relative residual of the filter equation; default ``tol / 100``.  The filter's
+        Relative residual of the filter equation, in (0, 1); default ``tol / 100``.  The filter's
         constant term ``B B^T`` is dominated by stiff input directions (the Robin slits,
         ``B ~ 1 / eps``), so its relative residual under-weights the unstable modes: on
         the cylinder wake (level 2, l = 8, gamma = 5.5) the filter solution at 1e-10 was
@@ -221,9 +238,16 @@ def riccati_pair(
     Returns
     -------
     RiccatiPair
+
+    Raises
+    ------
+    ValueError
+        For a ``gamma`` that is neither ``+inf`` nor a finite number above 1, a tolerance
+        outside (0, 1), or a ``resume`` of another ``gamma``.
     """
-    beta = 1.0 if np.isinf(gamma) else _beta(gamma)
-    filter_tol = tol / 100 if filter_tol is None else filter_tol
+    beta = _beta(gamma)
+    tol = check_tolerance(tol, "tol")
+    filter_tol = check_tolerance(tol / 100 if filter_tol is None else filter_tol, "filter_tol")
     if resume is not None and resume.gamma != gamma:
         raise ValueError(f"resume is the pair for gamma = {resume.gamma}, not {gamma}")
 
@@ -311,7 +335,7 @@ def optimal_gamma(
     B : (n, m) ndarray
     C : (p, n) ndarray
     rtol : float
-        Relative accuracy of gamma.
+        Relative accuracy of gamma, in (0, 1) as every tolerance here.
     tol : float
         Relative residual of the control equation of the returned pair.
     search_tol : float, optional
@@ -325,9 +349,9 @@ def optimal_gamma(
         the factor of a pair needed anyway, such as a controller's, and the search reuses
         it (it lands in ``pairs``).
     max_pairs : int
-        Maximal number of Riccati pairs (bracketing and Brent together).
+        Maximal number of Riccati pairs (bracketing and Brent together), positive.
     secant_steps : int
-        Maximal number of secant evaluations before Brent's method.
+        Maximal number of secant evaluations before Brent's method, positive.
     pairs : MutableMapping, optional
         Memo of solved pairs keyed by gamma (``inf`` for LQG), read and extended (a pair
         is refined in place when tighter tolerances are asked); pass a disk-backed
@@ -339,14 +363,23 @@ def optimal_gamma(
     -------
     GammaResult
         ``pair`` solved to ``tol``; ``lqg`` to ``search_tol``.
+
+    Raises
+    ------
+    ValueError
+        For a tolerance outside (0, 1), a ``max_pairs`` or ``secant_steps`` that is not a
+        positive integer, or a ``first`` that is not positive.
     """
-    if not 0 < rtol < 1:
-        raise ValueError(f"rtol must lie in (0, 1), got {rtol}")
-    if not first > 0:
-        raise ValueError(f"first must be positive, got {first}")
+    rtol = check_tolerance(rtol, "rtol")
+    tol = check_tolerance(tol, "tol")
+    max_pairs = check_count(max_pairs, "max_pairs")
+    secant_steps = check_count(secant_steps, "secant_steps")
+    if not (isinstance(first, numbers.Real) and 0 < first < np.inf):
+        raise ValueError(f"first must be a positive finite number, got {first!r}")
     start = time.perf_counter()
-    filter_tol = tol / 100 if filter_tol is None else filter_tol
-    search_tol = max(rtol / 100 if search_tol is None else search_tol, tol)
+    filter_tol = check_tolerance(tol / 100 if filter_tol is None else filter_tol, "filter_tol")
+    search_tol = check_tolerance(rtol / 100 if search_tol is None else search_tol, "search_tol")
+    search_tol = max(search_tol, tol)
     pairs = {} if pairs is None else pairs
     evaluated = {}
 

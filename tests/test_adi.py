@@ -81,3 +81,29 @@ def test_inputs_not_modified():
     A0 = pencil.A.toarray()
     lradi(pencil, B, tol=1e-10)
     assert np.array_equal(B, B0) and np.array_equal(pencil.A.toarray(), A0)
+
+
+BAD_TOLERANCES = [1.0, 2.0, 0.0, -1e-10, np.nan, np.inf, "1e-10", True]
+BAD_COUNTS = [0, -3, 2.5, True, None]
+
+
+@pytest.mark.parametrize("tol", BAD_TOLERANCES)
+def test_tolerance_outside_0_1_is_refused(tol):
+    # tol >= 1 returned X = 0 as converged; tol <= 0 or NaN ran to maxiter
+    pencil, *_, B, _ = ode_problem(40)
+    with pytest.raises(ValueError, match=r"tol must be a relative tolerance, .* in \(0, 1\)"):
+        lradi(pencil, B, tol=tol)
+
+
+@pytest.mark.parametrize("maxiter", BAD_COUNTS)
+def test_maxiter_must_be_a_positive_integer(maxiter):
+    pencil, *_, B, _ = ode_problem(40)
+    with pytest.raises(ValueError, match="maxiter must be a positive integer"):
+        lradi(pencil, B, maxiter=maxiter)
+
+
+@pytest.mark.parametrize("bad", [lambda B: B.T, lambda B: B.ravel(), lambda B: B + 1j])
+def test_transposed_flattened_or_complex_factor_is_refused(bad):
+    pencil, *_, B, _ = ode_problem(40)
+    with pytest.raises(ValueError, match=r"B (has shape \(.*\), expected \(40, m\)|must be real)"):
+        lradi(pencil, bad(B))

@@ -121,3 +121,27 @@ def test_bad_input_and_inputs_not_modified():
     B0, C0 = B.copy(), C.copy()
     newton_adi(pencil, B, C, trans=True, tol=1e-10)
     assert np.array_equal(B, B0) and np.array_equal(C, C0)
+
+
+@pytest.mark.parametrize("name", ["tol", "init_tol", "forcing"])
+@pytest.mark.parametrize("value", [1.0, 2.0, 0.0, -1e-10, np.nan, np.inf, "0.1"])
+def test_tolerances_outside_0_1_are_refused(name, value):
+    # tol >= 1 returned the RADI start as converged, forcing >= 1 asked nothing of the
+    # inner ADI, NaN or 0 ran to maxiter
+    pencil, *_, B, C = ode_problem(40)
+    with pytest.raises(ValueError, match=rf"{name} must be a relative tolerance, .*\(0, 1\)"):
+        newton_adi(pencil, B, C, trans=True, **{name: value})
+
+
+@pytest.mark.parametrize("name", ["maxiter", "inner_maxiter", "num_shifts"])
+@pytest.mark.parametrize("value", [0, -1, 1.5, True, None])
+def test_counts_must_be_positive_integers(name, value):
+    pencil, *_, B, C = ode_problem(40)
+    with pytest.raises(ValueError, match=f"{name} must be a positive integer"):
+        newton_adi(pencil, B, C, trans=True, **{name: value})
+
+
+def test_transposed_initial_feedback_is_refused():
+    pencil, *_, B, C = ode_problem(40)
+    with pytest.raises(ValueError, match=r"K0 has shape \(2, 40\), expected \(40, k\)"):
+        newton_adi(pencil, B, C, trans=True, K0=np.zeros((2, 40)))

@@ -185,3 +185,32 @@ def test_resume_continues_a_loose_solve(trans):
     assert rel_err(cont.Z @ cont.Z.T, whole.Z @ whole.Z.T) <= 1e-12
     with pytest.raises(ValueError, match="another equation"):
         radi(pencil, B, C, beta=0.5, trans=trans, resume=loose)
+
+
+@pytest.mark.parametrize("tol", [1.0, 2.0, 0.0, -1e-10, np.nan, np.inf, "1e-10", True])
+def test_tolerance_outside_0_1_is_refused(tol):
+    # tol >= 1 returned X = 0 as converged; tol <= 0 or NaN ran to maxiter
+    pencil, *_, B, C = ode_problem(40)
+    with pytest.raises(ValueError, match=r"tol must be a relative tolerance, .* in \(0, 1\)"):
+        radi(pencil, B, C, tol=tol)
+
+
+@pytest.mark.parametrize("name", ["maxiter", "subspace_blocks"])
+@pytest.mark.parametrize("value", [0, -3, 2.5, True, None])
+def test_counts_must_be_positive_integers(name, value):
+    # subspace_blocks=0 silently took every block (blocks[-0:])
+    pencil, *_, B, C = ode_problem(40)
+    with pytest.raises(ValueError, match=f"{name} must be a positive integer"):
+        radi(pencil, B, C, **{name: value})
+
+
+def test_transposed_or_flattened_factors_are_refused_one_dimensional_ones_taken():
+    pencil, *_, B, C = ode_problem(40, m=2, p=3)
+    with pytest.raises(ValueError, match=r"C has shape \(40, 3\), expected \(p, 40\)"):
+        radi(pencil, B, C.T)
+    with pytest.raises(ValueError, match=r"B has shape \(80,\), expected \(40, m\)"):
+        radi(pencil, B.ravel(), C)
+    with pytest.raises(ValueError, match="B must be real"):
+        radi(pencil, B + 0j, C)
+    one = radi(pencil, B[:, 0], C[0], trans=True)
+    assert np.array_equal(one.Z, radi(pencil, B[:, :1], C[:1], trans=True).Z)

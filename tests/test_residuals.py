@@ -156,3 +156,86 @@ def test_factored_norm_and_bad_ord():
     assert factored_norm(U, M, ord=2) == pytest.approx(np.linalg.norm(U @ M @ U.T, 2), rel=1e-12)
     with pytest.raises(ValueError, match="ord"):
         factored_norm(U, M, ord=1)
+
+
+def _residual_problem():
+    pencil, _, _, _, B, C = ode_problem(60, m=3, p=2)
+    Z = np.random.default_rng(5).standard_normal((60, 5))
+    return pencil, Z, B, C
+
+
+@pytest.mark.parametrize(
+    ("name", "bad", "message"),
+    [
+        ("B", lambda B: B.T, r"B has shape \(3, 60\), expected \(60, m\)"),
+        ("B", lambda B: B.ravel(), r"B has shape \(180,\), expected \(60, m\)"),
+        ("B", lambda B: B[:-1], r"B has shape \(59, 3\), expected \(60, m\)"),
+        ("C", lambda C: C.T, r"C has shape \(60, 2\), expected \(p, 60\)"),
+        ("C", lambda C: C.ravel(), r"C has shape \(120,\), expected \(p, 60\)"),
+        ("Z", lambda Z: Z.T, r"Z has shape \(5, 60\), expected \(60, r\)"),
+        ("Z", lambda Z: Z.ravel(), r"Z has shape \(300,\), expected \(60, r\)"),
+        ("Z", lambda Z: Z[..., None], r"Z has shape \(60, 5, 1\), expected \(60, r\)"),
+    ],
+)
+def test_riccati_residual_refuses_factors_of_the_wrong_shape(name, bad, message):
+    # a reshape turned each of these into a plausible residual instead of an error
+    pencil, Z, B, C = _residual_problem()
+    args = {"Z": Z, "B": B, "C": C}
+    args[name] = bad(args[name])
+    with pytest.raises(ValueError, match=message):
+        riccati_residual(pencil, args["Z"], args["B"], args["C"])
+
+
+def test_lyapunov_residual_refuses_factors_of_the_wrong_shape():
+    pencil, Z, B, _ = _residual_problem()
+    with pytest.raises(ValueError, match=r"B has shape \(3, 60\), expected \(60, m\)"):
+        lyapunov_residual(pencil, Z, B.T)
+    with pytest.raises(ValueError, match=r"Z has shape \(5, 60\), expected \(60, r\)"):
+        lyapunov_residual(pencil, Z.T, B)
+
+
+def test_one_dimensional_b_and_c_are_one_column_and_one_row():
+    pencil, Z, B, C = _residual_problem()
+    assert riccati_residual(pencil, Z, B[:, 0], C[0]) == riccati_residual(
+        pencil, Z, B[:, :1], C[:1]
+    )
+    assert lyapunov_residual(pencil, Z, B[:, 0]) == lyapunov_residual(pencil, Z, B[:, :1])
+
+
+@pytest.mark.parametrize("name", ["Z", "B", "C"])
+@pytest.mark.parametrize("kind", ["complex", "nan", "inf"])
+def test_riccati_residual_refuses_complex_and_non_finite_factors(name, kind):
+    # a complex Z lost its imaginary part with only a ComplexWarning
+    pencil, Z, B, C = _residual_problem()
+    args = {"Z": Z, "B": B, "C": C}
+    bad = args[name].astype(complex if kind == "complex" else float)
+    bad[0, 0] = {"complex": 1j, "nan": np.nan, "inf": np.inf}[kind]
+    args[name] = bad
+    message = "must be real" if kind == "complex" else "non-finite"
+    with pytest.raises(ValueError, match=f"{name} .*{message}"):
+        riccati_residual(pencil, args["Z"], args["B"], args["C"])
+
+
+@pytest.mark.parametrize("beta", [-0.5, 1.5, np.nan, np.inf, "1"])
+def test_riccati_residual_refuses_beta_outside_0_1(beta):
+    pencil, Z, B, C = _residual_problem()
+    with pytest.raises(ValueError, match=r"beta must .*\[0, 1\]"):
+        riccati_residual(pencil, Z, B, C, beta=beta)
+
+
+@pytest.mark.parametrize("ord", [1, "2", None, True])
+def test_residuals_refuse_an_unknown_norm(ord):
+    pencil, Z, B, C = _residual_problem()
+    with pytest.raises(ValueError, match="ord must be 'fro' or 2"):
+        riccati_residual(pencil, Z, B, C, ord=ord)
+    with pytest.raises(ValueError, match="ord must be 'fro' or 2"):
+        lyapunov_residual(pencil, Z[:, :0], B, ord=ord)
+    with pytest.raises(ValueError, match="ord must be 'fro' or 2"):
+        factored_norm(Z[:, :0], np.zeros((0, 0)), ord=ord)  # was 0.0 for an empty factor
+
+
+def test_relative_residual_of_a_zero_constant_term_is_refused():
+    pencil, Z, B, C = _residual_problem()
+    with pytest.raises(ValueError, match="constant term is zero"):
+        lyapunov_residual(pencil, Z, np.zeros_like(B))
+    assert lyapunov_residual(pencil, Z, np.zeros_like(B), relative=False) > 0

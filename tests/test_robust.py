@@ -252,3 +252,43 @@ def test_full_order_controller_on_a_saddle_point_plant():
         rtol=1e-8,
     )
     assert margin == pytest.approx(dense_margin, rel=1e-6)
+
+
+@pytest.mark.parametrize("gamma", [-np.inf, np.nan, 1.0, 0.5, -3.0, "5", True])
+def test_gamma_must_be_inf_or_above_one(plant, gamma):
+    # gamma = -inf gave the LQG pair labelled -inf
+    _, B, C, pencil = plant
+    with pytest.raises(ValueError, match=r"gamma must be (\+inf .*larger than 1|a real number)"):
+        riccati_pair(pencil, B, C, gamma=gamma)
+
+
+@pytest.mark.parametrize("name", ["tol", "filter_tol"])
+@pytest.mark.parametrize("value", [1.0, 0.0, -1e-3, np.nan, np.inf])
+def test_riccati_pair_refuses_tolerances_outside_0_1(plant, name, value):
+    _, B, C, pencil = plant
+    with pytest.raises(ValueError, match=rf"{name} must be a relative tolerance"):
+        riccati_pair(pencil, B, C, gamma=5.0, **{name: value})
+
+
+@pytest.mark.parametrize("name", ["rtol", "tol", "search_tol", "filter_tol"])
+@pytest.mark.parametrize("value", [1.0, 0.0, -1e-3, np.nan, np.inf])
+def test_optimal_gamma_refuses_tolerances_outside_0_1(plant, name, value):
+    # tol >= 1 made every control equation of the search X = 0 (search_tol = max(., tol))
+    _, B, C, pencil = plant
+    with pytest.raises(ValueError, match=rf"{name} must be a relative tolerance"):
+        optimal_gamma(pencil, B, C, **{name: value})
+
+
+@pytest.mark.parametrize("name", ["max_pairs", "secant_steps"])
+@pytest.mark.parametrize("value", [0, -1, 2.5, None])
+def test_optimal_gamma_counts_must_be_positive_integers(plant, name, value):
+    _, B, C, pencil = plant
+    with pytest.raises(ValueError, match=f"{name} must be a positive integer"):
+        optimal_gamma(pencil, B, C, **{name: value})
+
+
+@pytest.mark.parametrize("first", [np.inf, np.nan, -1.0])
+def test_optimal_gamma_refuses_a_first_factor_that_is_not_finite_and_positive(plant, first):
+    _, B, C, pencil = plant
+    with pytest.raises(ValueError, match="first must be a positive finite number"):
+        optimal_gamma(pencil, B, C, first=first)
