@@ -60,6 +60,33 @@ with :math:`S = \nu K + \varepsilon^{-1} R` (viscosity and the Robin terms of th
     perturbation of size 1e-2 the slit velocities were 0.026 (2 % of U_max; the steady
     state has 7e-6), a few ``"sbdf2"`` steps later 9e-6.
 
+The time step.  The stiff terms are implicit in all three schemes, so accuracy, not
+stability, bounds ``dt``: the wake's unstable mode oscillates at the shedding frequency
+(at level 0 the eigenvalue pair ``0.680 +- 11.32i``, period 0.555), and a step that
+does not resolve that oscillation damps it, so the perturbation decays where the flow is
+unstable.  Growth rates of ``||v - v_inf||_E`` from ``v_inf`` plus
+:func:`perturbation` (size 1e-5), fitted over t in [2, 4], at level 0 (0.683 at
+dt = 0.0025 for every scheme):
+
+    =================  =====  =====  =====  =====  =====  ======  ======  ======  ======
+    dt                 0.005  0.01   0.02   0.04   0.05   0.0625  0.08    0.125   0.5
+    'sbdf2'            0.681  0.671  0.625  0.423  0.283  0.089   -0.192  -0.851  -0.738
+    'cnab2', 'trap.'   0.683  0.681  0.675  0.651  0.635  0.612   0.576   0.494   -0.079
+    =================  =====  =====  =====  =====  =====  ======  ======  ======  ======
+
+(the amplification factors of BDF2 and of the trapezoidal rule at ``0.680 + 11.32i``
+predict these rates to within 0.05 up to dt = 0.1).  BDF2 damps the oscillation far
+more than Crank-Nicolson: within 10 % of the growth rate it needs 25 steps per period of
+the estimate below, Crank-Nicolson 10.  :func:`simulate` therefore refuses
+``dt > largest_time_step(params, scheme) = D / (St U_mean) / N`` (N = 25 for ``"sbdf2"``,
+10 for ``"cnab2"`` and ``"trapezoidal"``, unless ``allow_large_dt``), the shedding
+period estimated with the Strouhal number ``St = 0.3`` of DFG 2D-2 (the paper's flow
+sheds at 0.27, so the estimate errs short): 0.02 and 0.05 on the paper's flow, 0.0133
+and 0.0333 on DFG 2D-2.  The explicit convection of ``"cnab2"`` and ``"sbdf2"`` is that
+by the deviation ``v - v_r`` only; its CFL limit depends on how far the run leaves
+``v_r``, which is not known ahead, and beyond it the run blows up (:class:`BlowUpError`;
+move ``v_r`` with ``relinearize_tol``) rather than looking stable.
+
 The controller ``x_K' = A_K x_K + B_K (y - y_ref)``, ``u = C_K x_K`` (positive feedback,
 :class:`lowrank.robust.Controller`) is integrated by the same trapezoidal rule, solved
 together with the flow (the monolithic Crank-Nicolson step of the coupled system): the
@@ -106,6 +133,7 @@ import scipy.sparse.linalg as spla
 from threadpoolctl import threadpool_limits
 
 from ._timekernels import ConvectionVector
+from .cylinder import DIAMETER
 from .quantities import ForceFunctional
 
 __all__ = [
@@ -113,6 +141,7 @@ __all__ = [
     "BlowUpError",
     "ForceHistory",
     "Trajectory",
+    "largest_time_step",
     "perturbation",
     "simulate",
 ]
@@ -121,6 +150,11 @@ logger = logging.getLogger(__name__)
 
 SCHEMES = ("cnab2", "sbdf2", "trapezoidal")
 _CHECKPOINT_VERSION = 2
+#: Strouhal number ``f D / U_mean`` of the shedding-period estimate (DFG 2D-2: 0.295-0.305).
+_STROUHAL = 0.3
+#: Steps per estimated shedding period that keep the growth rate of the wake's unstable
+#: mode within 10 % (module docstring).
+_STEPS_PER_PERIOD = {"cnab2": 10, "sbdf2": 25, "trapezoidal": 10}
 
 
 class BlowUpError(FloatingPointError):
@@ -219,6 +253,33 @@ class Trajectory:
         if self.y_ref is None:
             raise ValueError("no y_ref was given to simulate(); dy is undefined")
         return self.y - self.y_ref
+
+
+def _shedding_period(params):
+    return DIAMETER / (_STROUHAL * params.U_mean)
+
+
+def largest_time_step(params, scheme):
+    """Return the largest ``dt`` at which ``scheme`` resolves the vortex shedding.
+
+    ``D / (St U_mean) / N``: the shedding period estimated with the Strouhal number
+    ``St = 0.3``, divided by the steps per period the scheme needs for the growth rate
+    of the wake's unstable mode to within 10 % (25 for ``"sbdf2"``, 10 for ``"cnab2"``
+    and ``"trapezoidal"``; measurements in the module docstring).
+
+    Parameters
+    ----------
+    params : FlowParameters
+    scheme : {'cnab2', 'sbdf2', 'trapezoidal'}
+
+    Returns
+    -------
+    float
+        0.02 (``"sbdf2"``) and 0.05 for the paper's flow.
+    """
+    if scheme not in SCHEMES:
+        raise ValueError(f"unknown scheme {scheme!r}: choose one of {SCHEMES}")
+    return _shedding_period(params) / _STEPS_PER_PERIOD[scheme]
 
 
 def perturbation(model, *, size=1e-5, seed=0):
@@ -643,6 +704,7 @@ def simulate(
     max_speed=None,
     backend=None,
     callback=None,
+    allow_large_dt=False,
 ):
     """Integrate the nonlinear Navier-Stokes equations from ``v0`` over ``[0, T]``.
 
@@ -655,7 +717,8 @@ def simulate(
     T : float
         Final time, a multiple of ``dt``.
     dt : float, optional
-        Time step, positive (the paper's 0.005).
+        Time step, positive (the paper's 0.005), at most :func:`largest_time_step`
+        (0.02 for ``"sbdf2"``, 0.05 for the Crank-Nicolson schemes on the paper's flow).
     scheme : {'cnab2', 'sbdf2', 'trapezoidal'}, optional
         Constant-matrix Crank-Nicolson / Adams-Bashforth 2 or semi-implicit BDF2, or the
         paper's semi-explicit trapezoidal rule (module docstring).
@@ -689,6 +752,10 @@ def simulate(
     callback : callable, optional
         ``callback(step, t, v, y)`` after each step; an exception raised by it stops
         the run (checkpoints written so far are kept).
+    allow_large_dt : bool, optional
+        Integrate with ``dt`` above :func:`largest_time_step` all the same: the
+        shedding is under-resolved and the wake's instability damped, or hidden
+        (module docstring).
 
     Returns
     -------
@@ -697,8 +764,9 @@ def simulate(
     Raises
     ------
     ValueError
-        Bad parameters, inconsistent ``v0``, a controller of mismatched dimensions, or
-        a checkpoint of another run.
+        Bad parameters, a ``dt`` above :func:`largest_time_step` (without
+        ``allow_large_dt``), inconsistent ``v0``, a controller of mismatched dimensions,
+        or a checkpoint of another run.
     BlowUpError
         Non-finite or exploding velocity or controller state.
     """
@@ -712,6 +780,17 @@ def simulate(
     steps = int(round(T / dt))
     if steps < 1 or abs(steps * dt - T) > 1e-9 * T:
         raise ValueError(f"T = {T} is not a positive multiple of dt = {dt}")
+    largest = largest_time_step(model.params, scheme)
+    if dt > largest * (1 + 1e-9) and not allow_large_dt:
+        period = _shedding_period(model.params)
+        raise ValueError(
+            f"dt = {dt} is too large for {scheme!r}: {period / dt:.3g} steps per vortex-"
+            f"shedding period of this flow (about {period:.3g} = D / (St U_mean), St = "
+            f"{_STROUHAL}), where {scheme!r} needs {_STEPS_PER_PERIOD[scheme]} to show the "
+            "growth of the wake's unstable mode to within 10 % (fewer damp it; 'sbdf2' at 6 "
+            f"showed decay instead of growth); the largest admissible dt is {largest:.3g}; "
+            "pass allow_large_dt=True to integrate anyway"
+        )
     if relinearize_every is not None and (
         isinstance(relinearize_every, bool)
         or not isinstance(relinearize_every, int)

@@ -366,3 +366,62 @@ def test_dfg_periodic_analysis_of_a_synthetic_history():
     # half a period after the lift maximum (phase pi/2) the phase is 3 pi/2
     assert r["delta_p"] == pytest.approx(2.4 - 0.1 * np.cos(np.pi * f * dt), abs=1e-5)
     assert r["spread"] < 1e-3
+
+
+@pytest.mark.parametrize(
+    ("scheme", "largest"), [("sbdf2", 0.02), ("cnab2", 0.05), ("trapezoidal", 0.05)]
+)
+def test_a_time_step_that_hides_the_shedding_instability_is_refused(model, start, scheme, largest):
+    # At dt = 0.5 'sbdf2' showed the perturbation of the wake decaying to 1e-10 where it
+    # grows at Re(lambda) = 0.68; the refusal comes before any step is taken.
+    steps = []
+    with pytest.raises(ValueError, match=rf"dt = 0.5 .*largest admissible dt is {largest}\b"):
+        ts.simulate(
+            model, start, T=1.0, dt=0.5, scheme=scheme, callback=lambda *a: steps.append(a)
+        )
+    assert steps == []
+    assert ts.largest_time_step(model.params, scheme) == pytest.approx(largest, rel=1e-12)
+    ts.simulate(model, start, T=largest, dt=largest, scheme=scheme)  # the bound is admissible
+    with pytest.raises(ValueError, match="allow_large_dt=True"):
+        ts.simulate(model, start, T=1.01 * largest, dt=1.01 * largest, scheme=scheme)
+
+
+def test_a_large_time_step_runs_when_asked_for(model, start):
+    tr = ts.simulate(model, start, T=1.0, dt=0.5, allow_large_dt=True)
+    assert tr.steps == 2 and np.all(np.isfinite(tr.v))
+
+
+def test_the_package_time_steps_are_admissible(model):
+    # the default and the benchmarks' steps (0.005, DFG spin-up 0.0025) on the paper's
+    # flow and on DFG 2D-2 (Re = 100 by the mean inflow, a shorter shedding period)
+    from fem import FlowParameters
+
+    dfg = FlowParameters.from_reynolds(100, reference="mean", U_max=1.5)
+    for scheme in ts.SCHEMES:
+        assert ts.largest_time_step(model.params, scheme) >= DT
+        assert ts.largest_time_step(dfg, scheme) >= DT
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scheme", ["sbdf2", "cnab2"])
+def test_the_largest_admissible_step_shows_the_growth_of_the_shedding_mode(model, steady, scheme):
+    """Growth rate of ||v - v_inf|| over [2, 4] within 10 % of the one at dt / 4."""
+    start = steady.v_inf + ts.perturbation(model, size=1e-5, seed=0)
+
+    def rate(dt):
+        norms = []
+        ts.simulate(
+            model,
+            start,
+            T=4.0,
+            dt=dt,
+            scheme=scheme,
+            callback=lambda n, t, v, y: norms.append((t, model.norm(v - steady.v_inf))),
+        )
+        t, norm = np.array(norms).T
+        return np.polyfit(t[t >= 2], np.log(norm[t >= 2]), 1)[0]
+
+    largest = ts.largest_time_step(model.params, scheme)
+    fine = rate(largest / 4)
+    assert fine == pytest.approx(0.68, rel=0.02)  # the unstable eigenvalue 0.680 +- 11.32i
+    assert rate(largest) == pytest.approx(fine, rel=0.1)
