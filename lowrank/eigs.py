@@ -26,6 +26,8 @@ import numpy as np
 import scipy.sparse.linalg as spla
 from threadpoolctl import threadpool_limits
 
+from ._checks import check_count, check_tolerance
+
 __all__ = ["EigenResult", "rightmost_eigenvalues"]
 
 logger = logging.getLogger(__name__)
@@ -92,9 +94,10 @@ def rightmost_eigenvalues(
     ncv : int, optional
         Arnoldi basis size (default ``max(2 k + 1, 20)``).
     tol : float, optional
-        ARPACK tolerance on the transformed eigenvalues.
+        ARPACK tolerance on the transformed eigenvalues, in (0, 1) (ARPACK's 0, machine
+        precision, is about 1e-16).
     maxiter : int, optional
-        ARPACK restarts.
+        ARPACK restarts, positive (default ``10 n``).
     seed : int, optional
         Seed of the random start vector (deterministic results).
     return_eigenvectors : bool, optional
@@ -109,11 +112,15 @@ def rightmost_eigenvalues(
     Raises
     ------
     ValueError
-        For ``k`` not in ``[1, n - 2]`` or no shifts.
+        For ``k`` not in ``[1, n - 2]``, no shifts, or a ``tol`` or ``maxiter`` out of
+        range (ARPACK took a negative ``tol`` for 0, and ``tol >= 1`` returned
+        eigenvalues of that accuracy).
     """
     n = pencil.n
     if isinstance(k, bool) or not isinstance(k, int | np.integer) or not 1 <= k <= n - 2:
         raise ValueError(f"k must be an integer in [1, {n - 2}], got {k!r}")
+    tol = check_tolerance(tol, "tol")
+    maxiter = None if maxiter is None else check_count(maxiter, "maxiter")
     shifts = tuple(np.atleast_1d(np.asarray(shifts, dtype=complex)))
     if not shifts or not all(np.isfinite(s) for s in shifts):
         raise ValueError(f"give at least one finite shift, got {shifts}")

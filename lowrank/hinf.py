@@ -27,6 +27,7 @@ import scipy.optimize as sopt
 import scipy.sparse.linalg as spla
 from threadpoolctl import threadpool_limits
 
+from ._checks import check_tolerance
 from .eigs import rightmost_eigenvalues
 from .transfer import DenseSystem, DescriptorSystem, SystemSum, sample_frequencies
 
@@ -54,12 +55,6 @@ class HinfConvergenceError(RuntimeError):
     def __init__(self, message, result):
         super().__init__(message)
         self.result = result
-
-
-def _check_rtol(rtol):
-    if not (isinstance(rtol, (int, float, np.floating)) and 0 < rtol < 1):
-        raise ValueError(f"rtol must be a number in (0, 1), got {rtol!r}")
-    return float(rtol)
 
 
 # ----------------------------------------------------------------------------------------
@@ -267,7 +262,7 @@ def dense_hinf_norm(A, B, C, D=None, E=None, *, rtol=1e-10, maxiter=50, require_
     ValueError
         For mismatched shapes, a singular ``E`` or ``rtol`` outside ``(0, 1)``.
     """
-    rtol = _check_rtol(rtol)
+    rtol = check_tolerance(rtol, "rtol")
     system = A if isinstance(A, DenseSystem) else DenseSystem(A, B, C, D, E)
     return _level_set(system, rtol=rtol, maxiter=maxiter, require_stable=require_stable)
 
@@ -622,7 +617,7 @@ def _hinf_norm(  # noqa: D103 (documented in hinf_norm)
     warn,
 ):
     t0 = time.perf_counter()
-    rtol = _check_rtol(rtol)
+    rtol = check_tolerance(rtol, "rtol")
     G = _as_sum(G)
     if int(directions) < 1:
         raise ValueError(f"directions must be >= 1, got {directions}")

@@ -90,3 +90,15 @@ def test_bad_input():
         rightmost_eigenvalues(pencil, k=9)
     with pytest.raises(ValueError, match="shift"):
         rightmost_eigenvalues(pencil, k=2, shifts=(np.inf,))
+
+
+@pytest.mark.parametrize(
+    ("name", "value"), [("tol", -1.0), ("tol", 2.0), ("tol", np.nan), ("maxiter", 0)]
+)
+def test_arpack_options_out_of_range_are_refused(name, value):
+    # ARPACK took tol = -1 for machine precision and gave 99.96 for 100 at tol = 2
+    rng = np.random.default_rng(4)
+    E, A = _random_pencil(rng, 10)
+    pencil = SparsePencil(sp.csr_matrix(E), sp.csr_matrix(A))
+    with pytest.raises(ValueError, match=f"{name} must be"):
+        rightmost_eigenvalues(pencil, k=2, **{name: value})
