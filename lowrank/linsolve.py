@@ -22,8 +22,12 @@ solve computes its normwise backward error
 refines iteratively while they exceed a few ulps (``1e-13`` for the residual) and a step
 halves the residual, and raises ``LinAlgError`` if the backward error stays above
 ``1e-10`` or the relative residual above ``1e-6`` (a singular matrix, or a breakdown of
-static pivoting).  BLAS threads are limited to one around factorizations and solves
-(with two loaded cores, threaded BLAS inside sparse LU is 5-50x slower).
+static pivoting).  A PARDISO factorization whose elimination order does not suit the
+matrix (perturbed pivots on our order, or a failed solve check) is redone in a safer
+order, then by SuperLU, and the solver keeps what worked (:class:`ShiftedSolver`), so
+the default backend solves wherever SuperLU does.  BLAS threads are limited to one
+around factorizations and solves (with two loaded cores, threaded BLAS inside sparse LU
+is 5-50x slower).
 """
 
 from __future__ import annotations
@@ -97,6 +101,8 @@ class _Pattern:
                 for d in (self.data0, self.data1 if K1 is not None else 0 * self.data0)
             ]
         )
+        self._orderings = {}
+        self._nested = None
 
     def norm(self, shift):
         """Return the largest row or column sum of ``|K0| + |shift| |K1|``.
@@ -106,52 +112,90 @@ class _Pattern:
         """
         return float((self._abs_sums[0] + abs(shift) * self._abs_sums[1]).max())
 
-    def ordering(self):
+    def ordering(self, rule="matched"):
         """Return a fill-reducing elimination order that puts no zero on a pivot, or None.
 
         For matrices with structurally zero diagonal entries (the pressure block of a
         bordered saddle-point matrix): METIS nested dissection on the pattern's graph,
-        then every unknown with a zero diagonal moved to just after one of its
-        neighbours, a different one for each (a greedy matching, earliest neighbour
-        first): every leading block is then structurally nonsingular, so no pivot is
-        zero unless by numerical cancellation (two pressures delayed behind the same
-        velocity would give an exactly singular 2 x 2 Schur block).  PARDISO's
-        own METIS ordering eliminates some pressures before all of their velocities and
-        has to perturb those exactly zero pivots (71 at level 2, 154 at level 4); this
-        order has none, 0-7 % less fill and one solve reaches a relative residual of
-        about 1e-12 instead of 1e-3.  ``order[k]`` is the unknown eliminated ``k``-th.
-        None for a matrix without zero diagonal entries.  Computed once per pattern
-        (0.3 s at 22k unknowns, 1.4 s at 87k).
-        """
-        if not hasattr(self, "_ordering"):
-            self._ordering = self._delayed_nested_dissection()
-        return self._ordering
+        then every unknown with a zero diagonal (a pressure) moved later, by ``rule``:
 
-    def _delayed_nested_dissection(self):
+        - ``"matched"``: to just after one of its neighbours, a different one for each
+          (a greedy matching, earliest neighbour first): every leading block is then
+          structurally nonsingular, so no pivot is zero unless by numerical
+          cancellation (two pressures delayed behind the same velocity would give an
+          exactly singular 2 x 2 Schur block).  PARDISO's own METIS ordering eliminates
+          some pressures before all of their velocities and has to perturb those
+          exactly zero pivots (71 at level 2, 154 at level 4 of the cylinder wake);
+          this order has none there, 0-7 % less fill and one solve reaches a relative
+          residual of about 1e-12 instead of 1e-3.
+        - ``"complete"``: to just after the last of its neighbours.  The rows of ``J``
+          of the pressures in a leading block are then complete, hence linearly
+          independent (``J`` has full row rank), so no pivot is zero whatever the
+          values, as long as the leading velocity blocks of ``A + shift E`` are
+          nonsingular.  A matched order can be numerically singular: on a
+          marker-and-cell grid the divergence rows of a cluster of cells sum to the
+          flux through the cluster's boundary, so a cluster whose inner faces are
+          eliminated before all of its boundary faces has linearly dependent rows, an
+          exactly zero pivot (PARDISO perturbed 3 at 4 x 4 cells and 588 at 100 x 100,
+          shift -1 + 10i; solves fail their check from 10 x 10 cells on).  The price
+          is fill: at 100 x 100 cells the complex factor takes 91 MB instead of 55 MB.
+
+        ``order[k]`` is the unknown eliminated ``k``-th.  None for a matrix without zero
+        diagonal entries.  Computed once per pattern and rule (0.3 s at 22k unknowns,
+        1.4 s at 87k; the nested dissection is shared by the rules).
+        """
+        if rule not in ("matched", "complete"):
+            raise ValueError(f"unknown ordering rule {rule!r}: use 'matched' or 'complete'")
+        if rule not in self._orderings:
+            self._orderings[rule] = self._delayed_nested_dissection(rule)
+        return self._orderings[rule]
+
+    def zero_diagonal(self):
+        """Return the (N,) mask of the diagonal entries that are zero in K0 and K1."""
         diagonal = self.indices == np.repeat(np.arange(self.N), np.diff(self.indptr))
         zero = np.zeros(self.N, bool)
         zero[self.indices[diagonal]] = self.data0[diagonal] == 0
         if self.data1 is not None:
             zero[self.indices[diagonal]] &= self.data1[diagonal] == 0
+        return zero
+
+    def _nested_dissection(self):
+        """Return the pattern's graph (CSR, no diagonal) and the METIS ND positions."""
+        if self._nested is None:
+            import pymetis
+
+            graph = sp.csr_matrix(
+                (np.ones(len(self.indices)), self.indices.copy(), self.indptr.copy()),
+                shape=(self.N, self.N),
+            )
+            graph.setdiag(0)
+            graph.eliminate_zeros()
+            order = np.asarray(
+                pymetis.nested_dissection(pymetis.CSRAdjacency(graph.indptr, graph.indices))[0]
+            )
+            position = np.empty(self.N)
+            position[order] = np.arange(self.N)
+            self._nested = graph, position
+        return self._nested
+
+    def _delayed_nested_dissection(self, rule):
+        zero = self.zero_diagonal()
         if not zero.any():
             return None
-        import pymetis
-
-        graph = sp.csr_matrix(
-            (np.ones(len(self.indices)), self.indices.copy(), self.indptr.copy()),
-            shape=(self.N, self.N),
-        )
-        graph.setdiag(0)
-        graph.eliminate_zeros()
-        order = np.asarray(
-            pymetis.nested_dissection(pymetis.CSRAdjacency(graph.indptr, graph.indices))[0]
-        )
-        position = np.empty(self.N)
-        position[order] = np.arange(self.N)
+        graph, position = self._nested_dissection()
         delayed = position.copy()
         zero_rows = np.flatnonzero(zero)
         rows = graph[zero_rows][:, ~zero].tocsr()
         velocity_position = position[~zero]
+        if rule == "complete":
+            last = np.full(len(zero_rows), -np.inf)
+            np.maximum.at(
+                last,
+                np.repeat(np.arange(len(zero_rows)), np.diff(rows.indptr)),
+                velocity_position[rows.indices],
+            )
+            delayed[zero_rows] = np.maximum(position[zero_rows], last + 0.5)
+            return np.lexsort((position, delayed)).astype(np.int64)
         matched = np.zeros(rows.shape[1], bool)
         # greedily, in the order of their earliest neighbour, each zero-diagonal unknown
         # gets its earliest neighbour not given to another one
@@ -302,12 +346,15 @@ class Pardiso:
         try:
             if reuse is not None and reuse.dtype == dtype:
                 reuse.solver.refactor_values(values)
-                return _PardisoFactorization(reuse.solver, dtype, reuse.pattern, analyzed=False)
+                return _PardisoFactorization(
+                    reuse.solver, dtype, reuse.pattern, analyzed=False, ordered=reuse.ordered
+                )
             mtype = pm.MTYPE_COMPLEX_STRUCT_SYM if is_complex else pm.MTYPE_REAL_STRUCT_SYM
             ours = int(ordering is not None)  # else: no zero pivots, two-level
             iparm = {1: 2, 4: ours, 9: 13, 10: 0, 12: 0, 23: 1 - ours}
+            iparm.update(self.iparm or {})
             solver = binding.PardisoSolver(mtype, 0)
-            for index, value in {**iparm, **(self.iparm or {})}.items():
+            for index, value in iparm.items():
                 solver.set_iparm(index, value)
             pattern = (K.indptr.astype(np.int64), K.indices.astype(np.int64))
             solver.set_pattern(ia=pattern[0], ja=pattern[1], n=K.shape[0])
@@ -316,17 +363,20 @@ class Pardiso:
             solver.factor(values)
         except RuntimeError as err:
             raise np.linalg.LinAlgError(f"PARDISO: {err}") from err
-        return _PardisoFactorization(solver, dtype, pattern, analyzed=True)
+        ordered = ordering is not None and iparm[4] == 1
+        return _PardisoFactorization(solver, dtype, pattern, analyzed=True, ordered=ordered)
 
 
 class _PardisoFactorization:
-    def __init__(self, solver, dtype, pattern, analyzed):
+    def __init__(self, solver, dtype, pattern, analyzed, ordered):
         self.solver = solver
         self.dtype = dtype
         self.pattern = pattern  # the index arrays the binding was given
         self.analyzed = analyzed
+        self.ordered = ordered  # eliminated in the order given to factor
         iparm = solver.get_iparm()
         self.nbytes = 1024 * (iparm[15] + iparm[16])
+        self.perturbed = int(iparm[13])  # pivots PARDISO perturbed in this factorization
 
     def solve(self, X, trans):
         assert not trans, "PARDISO factorizations solve in one direction only"
@@ -378,6 +428,14 @@ class ShiftedSolver:
     real shift gets a real factorization (complex right-hand sides are solved as real
     and imaginary parts).
 
+    Fallbacks: PARDISO on a matrix with zero diagonal entries first eliminates in the
+    matched order, then in the complete one (see :meth:`_Pattern.ordering`), and any
+    PARDISO configuration falls back to SuperLU.  The solver moves on when a
+    factorization in our order perturbs pivots (the order does not suit the values)
+    or a solve fails its check; once a later stage solves where the earlier ones
+    failed, it is kept for all later shifts (logged once).  If every stage fails, the
+    solver stays where it was and raises.
+
     Parameters
     ----------
     K0 : (N, N) sparse matrix
@@ -394,7 +452,8 @@ class ShiftedSolver:
     Attributes
     ----------
     factorizations : int
-        Number of sparse (numerical) factorizations computed so far.
+        Number of sparse (numerical) factorizations computed so far, rejected ones
+        included.
     analyses : int
         Number of symbolic analyses (PARDISO); equals ``factorizations`` for SuperLU.
     refinements : int
@@ -412,7 +471,20 @@ class ShiftedSolver:
         self.factorizations = 0
         self.analyses = 0
         self.refinements = 0
-        self._cache = OrderedDict()
+        self._cache = OrderedDict()  # (shift, own_trans, stage) -> (fact, K, norm)
+        rules = [None]
+        if self.backend.orders and self._pattern.zero_diagonal().any():
+            rules = ["matched", "complete"]
+        self._stages = [(self.backend, rule) for rule in rules]
+        if self.backend.name != "superlu":
+            self._stages.append((_DIRECT["superlu"], None))
+        self._stage = 0
+
+    @property
+    def method(self):
+        """The backend in use, with its elimination order: ``"pardiso, complete order"``."""
+        backend, rule = self._stages[self._stage]
+        return backend.name if rule is None else f"{backend.name}, {rule} order"
 
     def matrix(self, shift, trans=False):
         """Return ``K(shift)`` (``trans``: its transpose) as a sparse matrix."""
@@ -420,18 +492,47 @@ class ShiftedSolver:
 
     def factor(self, shift, trans=False):
         """Factorize ``K(shift)`` now (as :meth:`solve` would), unless it is cached."""
-        self._entry(shift, trans)
+        self._with_fallbacks(shift, lambda: self._entry(shift, trans))
+
+    def _with_fallbacks(self, shift, attempt):
+        """Return ``attempt()``, on the next stage while it raises ``LinAlgError``."""
+        start, failures = self._stage, []
+        while True:
+            try:
+                result = attempt()
+            except np.linalg.LinAlgError as err:
+                failures.append(f"{self.method}: {err}")
+                if self._stage + 1 == len(self._stages):
+                    self._stage = start
+                    if len(failures) == 1:
+                        raise
+                    raise np.linalg.LinAlgError("; ".join(failures)) from err
+                self._stage += 1
+                continue
+            if self._stage != start:
+                logger.warning(
+                    "shift %s: %s; solving with %s from now on",
+                    shift,
+                    "; ".join(failures),
+                    self.method,
+                )
+                for key in [key for key in self._cache if key[2] != self._stage]:
+                    del self._cache[key]
+            return result
 
     def _entry(self, shift, trans):
-        """Return ``(factorization, K, norm, fact_trans)`` for the shift, from the cache.
+        """Return ``(factorization, K, norm, fact_trans, key)`` for the shift, from the cache.
 
         ``K`` is the matrix solved with (transposed if ``trans``), ``norm`` bounds its
-        1- and inf-norms, ``fact_trans`` is the direction the factorization solves in.
+        1- and inf-norms, ``fact_trans`` is the direction the factorization solves in,
+        ``key`` its cache key.  Raises ``LinAlgError`` if a factorization in our order
+        has perturbed pivots and a later stage is left to try.
         """
         shift = complex(shift)
         shift = shift if shift.imag else shift.real
-        own_trans = trans and not self.backend.transposes
-        key = (shift, own_trans)
+        backend, rule = self._stages[self._stage]
+        own_trans = trans and not backend.transposes
+        key = (shift, own_trans, self._stage)
         if key in self._cache:
             self._cache.move_to_end(key)
         else:
@@ -440,10 +541,16 @@ class ShiftedSolver:
             if len(self._cache) >= self.cache_size:
                 reuse = self._evict(np.iscomplexobj(K.data))
             with _one_blas_thread():
-                ordering = self._pattern.ordering() if self.backend.orders else None
-                fact = self.backend.factor(K, reuse, ordering=ordering)
+                ordering = None if rule is None else self._pattern.ordering(rule)
+                fact = backend.factor(K, reuse, ordering=ordering)
             self.factorizations += 1
             self.analyses += getattr(fact, "analyzed", True)
+            perturbed = getattr(fact, "perturbed", 0) if getattr(fact, "ordered", False) else 0
+            if perturbed and self._stage + 1 < len(self._stages):
+                raise np.linalg.LinAlgError(
+                    f"{perturbed} pivots perturbed: the {rule} order puts zero pivots on "
+                    "this matrix"
+                )
             self._cache[key] = (fact, K, self._pattern.norm(shift))
             while (
                 len(self._cache) > 1
@@ -451,24 +558,29 @@ class ShiftedSolver:
             ):
                 self._cache.popitem(last=False)
         fact, K, norm = self._cache[key]
-        return fact, (K.T if trans and not own_trans else K), norm, trans and not own_trans
+        fact_trans = trans and not own_trans
+        return fact, (K.T if fact_trans else K), norm, fact_trans, key
 
     def _evict(self, is_complex):
-        """Drop the least recently used factorization and return it for recycling.
+        """Drop the least recently used factorization and return it for recycling, or None.
 
         For a backend that recycles, one of the same arithmetic as the next is
         preferred: only such a factorization can be recycled (numeric phase on the kept
         symbolic analysis), which halved PARDISO's factorization time on the cylinder
-        wake's bordered matrices (0.35 s to 0.16 s at 22k unknowns).
+        wake's bordered matrices (0.35 s to 0.16 s at 22k unknowns).  Factorizations of
+        another stage are never recycled.
         """
-        if not getattr(self.backend, "recycles", False):
-            return self._cache.popitem(last=False)[1][0]
+        if not getattr(self._stages[self._stage][0], "recycles", False):
+            self._cache.popitem(last=False)
+            return None
         same = [
             key
             for key, entry in self._cache.items()
-            if np.iscomplexobj(entry[1].data) == is_complex
+            if key[2] == self._stage and np.iscomplexobj(entry[1].data) == is_complex
         ]
-        return self._cache.pop(same[0] if same else next(iter(self._cache)))[0]
+        key = same[0] if same else next(iter(self._cache))
+        fact = self._cache.pop(key)[0]
+        return fact if key[2] == self._stage else None
 
     def solve(self, shift, X, trans=False):
         """Solve ``K(shift) V = X`` (``trans=False``) or ``K(shift)^T V = X``.
@@ -487,18 +599,26 @@ class ShiftedSolver:
         Raises
         ------
         numpy.linalg.LinAlgError
-            If the matrix is singular or the backward error stays above ``1e-10``.
+            If the matrix is singular or the backward error stays above ``1e-10``, on
+            every stage (see the class docstring).
         """
-        fact, K, norm, fact_trans = self._entry(shift, trans)
         X = np.asarray(X)
         vector = X.ndim == 1
         X = X.reshape(X.shape[0], -1)
-        if np.iscomplexobj(X) and not np.iscomplexobj(K.data):
-            k = X.shape[1]
-            V = self._refined(fact, K, norm, fact_trans, np.hstack([X.real, X.imag]))
-            V = V[:, :k] + 1j * V[:, k:]
-        else:
-            V = self._refined(fact, K, norm, fact_trans, X.astype(K.dtype))
+
+        def attempt():
+            fact, K, norm, fact_trans, key = self._entry(shift, trans)
+            try:
+                if np.iscomplexobj(X) and not np.iscomplexobj(K.data):
+                    k = X.shape[1]
+                    V = self._refined(fact, K, norm, fact_trans, np.hstack([X.real, X.imag]))
+                    return V[:, :k] + 1j * V[:, k:]
+                return self._refined(fact, K, norm, fact_trans, X.astype(K.dtype))
+            except np.linalg.LinAlgError:
+                del self._cache[key]  # a factorization that fails its check is not kept
+                raise
+
+        V = self._with_fallbacks(shift, attempt)
         return V[:, 0] if vector else V
 
     def _refined(self, fact, K, norm, fact_trans, X):
@@ -532,9 +652,9 @@ class ShiftedSolver:
             err = _column_max(R, norm * np.abs(V).max(axis=0) + scale)
         if not (err <= _FAIL_ABOVE and residual <= _SINGULAR_ABOVE):
             raise np.linalg.LinAlgError(
-                f"{self.backend.name} solve reached backward error {err:.1e} and relative "
-                f"residual {residual:.1e} after {steps} refinement steps: the shifted matrix "
-                "is singular or numerically singular"
+                f"solve reached backward error {err:.1e} and relative residual "
+                f"{residual:.1e} after {steps} refinement steps: the shifted matrix is "
+                "singular or numerically singular"
             )
         return V
 

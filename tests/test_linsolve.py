@@ -4,6 +4,8 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
+from benchmarks.models import mac_stokes
+from lowrank import factored_norm, radi, riccati_residual
 from lowrank.linsolve import (
     DEFAULT_BACKEND,
     ConvergenceError,
@@ -102,6 +104,39 @@ def test_singular_matrix_raises(backend):
     solver = ShiftedSolver(K0, backend=backend)
     with pytest.raises(np.linalg.LinAlgError, match="singular"):
         solver.solve(0.0, np.ones(N))
+    # a singular shift, on which every fallback failed too, leaves the backend as it was
+    K1 = sp.csr_matrix(np.diag(np.r_[np.zeros(N - 1), 1.0]))
+    solver = ShiftedSolver(K0, K1, backend=backend)
+    with pytest.raises(np.linalg.LinAlgError, match="singular"):
+        solver.solve(0.0, np.ones(N))
+    assert solver.method == backend
+    np.testing.assert_allclose(solver.solve(2.0, np.ones(N)), np.r_[np.ones(N - 1), 0.5])
+    assert solver.method == backend
+
+
+def _mac_bordered(n):
+    E, A, J, B, _ = mac_stokes(n)
+    zero = sp.csr_matrix((J.shape[0], J.shape[0]))
+    K0 = sp.bmat([[A, J.T], [J, zero]], format="csr")
+    K1 = sp.bmat([[E, None], [None, zero]], format="csr")
+    return K0, K1, np.vstack([B, np.zeros((J.shape[0], B.shape[1]))])
+
+
+@pytest.mark.skipif("pardiso" not in available_backends(), reason="py-mkl-pardiso missing")
+def test_pardiso_falls_back_to_superlu_once():
+    """PARDISO's own METIS order perturbs 1023 pivots at 32 x 32 MAC cells; solves fail."""
+    K0, K1, X = _mac_bordered(32)
+    solver = ShiftedSolver(K0, K1, backend=Pardiso(iparm={4: 0}))
+    reference = ShiftedSolver(K0, K1, backend="superlu")
+    for shift in (-1 + 10j, -2.0):
+        for trans in (False, True):
+            want = reference.solve(shift, X, trans)
+            assert np.linalg.norm(solver.solve(shift, X, trans) - want) <= 1e-10 * np.linalg.norm(
+                want
+            )
+    assert solver.method == "superlu"
+    # two failed PARDISO factorizations (both of its orders), then one SuperLU per shift
+    assert solver.factorizations == 2 + 2
 
 
 def test_cache_memory_limit_keeps_newest():
@@ -148,6 +183,7 @@ def test_pardiso_ordering_avoids_zero_pivots(channel):
             np.testing.assert_allclose((K0 + shift * K1) @ V, X, atol=1e-11)
         fact = next(iter(solver._cache.values()))[0]
         perturbed[name] = fact.solver.get_iparm()[13], solver.refinements
+        assert solver.method == "pardiso, matched order"  # no fallback on these matrices
     order = ShiftedSolver(K0, K1)._pattern.ordering()
     assert sorted(order) == list(range(K0.shape[0]))
     # every pressure is eliminated after at least one of its velocities
@@ -157,6 +193,49 @@ def test_pardiso_ordering_avoids_zero_pivots(channel):
     assert np.all(position[nv:] > first)
     assert perturbed["ours"] == (0, 0)
     assert perturbed["pardiso's"][0] > 0 and perturbed["pardiso's"][1] > 0
+
+
+def test_default_backend_solves_mac_stokes():
+    """The MAC divergence makes exact zero pivots of a matched order, see _Pattern.ordering.
+
+    At 10 cells (the smallest grid where PARDISO's solves on the matched order failed
+    their check, at 4 of these shifts) the default backend must solve as SuperLU does.
+    """
+    E, A, J, B, _ = mac_stokes(10)
+    pencil = SaddlePointPencil(E, A, J)
+    reference = SaddlePointPencil(E, A, J, backend="superlu")
+    for shift in (-1 + 1j, -0.1 + 100j, -10 + 1j, -100 + 100j, -1.0):
+        for trans in (False, True):
+            want = reference.solve_shifted(shift, B, trans)
+            got = pencil.solve_shifted(shift, B, trans)
+            assert np.linalg.norm(got - want) <= 1e-10 * np.linalg.norm(want)
+    if DEFAULT_BACKEND == "pardiso":
+        # the first factorization chose the complete order, later shifts used it
+        assert pencil._solver.method == "pardiso, complete order"
+        assert pencil._solver.factorizations == 10 + 1
+        assert pencil._solver.refinements == 0
+        fact = next(iter(pencil._solver._cache.values()))[0]
+        assert fact.solver.get_iparm()[13] == 0
+
+
+def test_default_backend_radi_on_mac_stokes():
+    """29 cells: the smallest grid where the control RADI failed on the matched order."""
+    E, A, J, B, C = mac_stokes(29)
+    solutions = {}
+    for backend in (DEFAULT_BACKEND, "superlu"):
+        pencil = SaddlePointPencil(E, A, J, backend=backend)
+        result = radi(pencil, B, C, trans=True, tol=1e-10)
+        assert result.converged
+        residual = riccati_residual(pencil, result.Z, B, C, trans=True)
+        solutions[backend] = result, residual
+    (ours, res), (superlu, res_superlu) = solutions.values()
+    assert res <= 1e-10 and res_superlu <= 1e-10
+    assert ours.iterations == superlu.iterations
+    # both residuals are rounding-level past the last step: equal to a few digits
+    assert abs(res - res_superlu) <= 0.5 * res_superlu
+    Z = np.hstack([ours.Z, superlu.Z])
+    signs = np.diag(np.r_[np.ones(ours.Z.shape[1]), -np.ones(superlu.Z.shape[1])])
+    assert factored_norm(Z, signs) <= 1e-8 * factored_norm(superlu.Z, np.eye(superlu.Z.shape[1]))
 
 
 @pytest.mark.parametrize("schur", ["lsc", "pcd", "al"])
