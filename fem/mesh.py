@@ -16,15 +16,15 @@ geometry error of a straight-sided polygon (which dominates the drag error) is g
 from __future__ import annotations
 
 import logging
-import os
 import signal
 import threading
 import time
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import skfem
+
+from .cache import cache_dir, load, save
 
 __all__ = [
     "CENTER",
@@ -68,18 +68,9 @@ _H_FAR = 0.0720
 _GRADING_DISTANCE = 0.25
 _WAKE_BOX = (0.1, 1.2, 0.08, 0.33)
 
-# Bump when the geometry or sizes change, so stale cache files are not reused.
-_MESH_VERSION = 1
-
-
-def cache_dir():
-    """Return the directory for cached results (created if needed).
-
-    ``$WAKECONTROL_CACHE`` if set, else ``~/.cache/wakecontrol``.
-    """
-    path = Path(os.environ.get("WAKECONTROL_CACHE", Path.home() / ".cache" / "wakecontrol"))
-    path.mkdir(parents=True, exist_ok=True)
-    return path
+# Bump when the geometry, the sizes or the file change, so stale cache files are not
+# reused (2: checked files of fem.cache).
+_MESH_VERSION = 2
 
 
 def _check_level(level):
@@ -274,27 +265,26 @@ def cylinder_mesh(level=DEFAULT_LEVEL, *, cache=True):
     """
     level = _check_level(level)
     path = cache_dir() / f"mesh_v{_MESH_VERSION}_level{level}.npz" if cache else None
-    if path is not None and path.exists():
-        data = np.load(path)
-        vertices = np.ascontiguousarray(data["vertices"])
-        lines = {name: data[f"line_{name}"] for name in BOUNDARIES}
-        cells = {name: data[f"cell_{name}"] for name in ("fluid", "sensor1", "sensor2", "sensor3")}
-    else:
+    found = None if path is None else load(path, path.name, build=_mesh_parts)
+    if found is None:
         start = time.perf_counter()
-        vertices, lines, cells = _generate(level)
+        found = _generate(level)
         logger.info(
             "gmsh level %d: %d vertices, %.2f s",
             level,
-            vertices.shape[1],
+            found[0].shape[1],
             time.perf_counter() - start,
         )
         if path is not None:
-            tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
-            np.savez(
-                tmp,
-                vertices=vertices,
-                **{f"line_{k}": v for k, v in lines.items()},
-                **{f"cell_{k}": v for k, v in cells.items()},
-            )
-            os.replace(tmp, path)
-    return _assemble(vertices, lines, cells)
+            vertices, lines, cells = found
+            arrays = {f"line_{k}": v for k, v in lines.items()}
+            arrays.update({f"cell_{k}": v for k, v in cells.items()}, vertices=vertices)
+            save(path, path.name, arrays)
+    return _assemble(*found)
+
+
+def _mesh_parts(arrays, meta):
+    """``(vertices, lines, cells)`` of a cached mesh file's arrays."""
+    lines = {name: arrays[f"line_{name}"] for name in BOUNDARIES}
+    cells = {name: arrays[f"cell_{name}"] for name in ("fluid", "sensor1", "sensor2", "sensor3")}
+    return np.ascontiguousarray(arrays["vertices"]), lines, cells

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import hashlib
 import logging
-import os
 import time
 from dataclasses import dataclass, field
 
@@ -26,13 +25,14 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from threadpoolctl import threadpool_limits
 
+from .cache import load, save
 from .mesh import _MESH_VERSION, cache_dir
 
 __all__ = ["SteadyStates", "NewtonError", "steady_states", "stokes", "picard_step"]
 
 logger = logging.getLogger(__name__)
 
-_STEADY_VERSION = 1
+_STEADY_VERSION = 2  # 2: checked files of fem.cache
 
 
 class NewtonError(RuntimeError):
@@ -343,18 +343,9 @@ def steady_states(model, *, picard_steps=10, tol=1e-12, maxiter=20, cache=True):
     if not tol > 0:
         raise ValueError(f"tol must be positive, got {tol}")
     path = _cache_path(model, picard_steps, tol) if cache else None
-    if path is not None and path.exists():
-        data = np.load(path)
-        if data["iterates"].shape[1] == model.n_v:
-            return SteadyStates(
-                iterates=data["iterates"],
-                v_inf=data["v_inf"],
-                p_inf=data["p_inf"],
-                rel_err=data["rel_err"],
-                newton_updates=data["newton_updates"],
-                newton_residuals=data["newton_residuals"],
-                timings={k: float(data[f"t_{k}"]) for k in ("stokes", "picard", "newton")},
-            )
+    found = None if path is None else load(path, path.name, build=_from_file(model))
+    if found is not None:
+        return found
     timings = {}
     start = time.perf_counter()
     solver = _SaddleSolver(model)
@@ -384,16 +375,22 @@ def steady_states(model, *, picard_steps=10, tol=1e-12, maxiter=20, cache=True):
         timings=timings,
     )
     if path is not None:
-        tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
-        np.savez(
-            tmp,
-            iterates=iterates,
-            v_inf=v_inf,
-            p_inf=p_inf,
-            rel_err=rel_err,
-            newton_updates=updates,
-            newton_residuals=residuals,
-            **{f"t_{k}": t for k, t in timings.items()},
-        )
-        os.replace(tmp, path)
+        arrays = {name: getattr(result, name) for name in _ARRAYS}
+        save(path, path.name, arrays, {"timings": timings})
     return result
+
+
+_ARRAYS = ("iterates", "v_inf", "p_inf", "rel_err", "newton_updates", "newton_residuals")
+
+
+def _from_file(model):
+    """``build`` for :func:`fem.cache.load`: the cached states, checked against ``model``."""
+
+    def build(arrays, meta):
+        states = SteadyStates(**{name: arrays[name] for name in _ARRAYS}, timings=meta["timings"])
+        shapes = (states.iterates.shape[1:], states.v_inf.shape, states.p_inf.shape)
+        if shapes != ((model.n_v,), (model.n_v,), (model.n_p,)):
+            raise ValueError(f"shapes {shapes} do not fit n_v = {model.n_v}, n_p = {model.n_p}")
+        return states
+
+    return build

@@ -121,7 +121,6 @@ import hashlib
 import json
 import logging
 import math
-import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -133,6 +132,7 @@ import scipy.sparse.linalg as spla
 from threadpoolctl import threadpool_limits
 
 from ._timekernels import ConvectionVector
+from .cache import CacheError, cache_dir, load, save
 from .cylinder import DIAMETER
 from .quantities import ForceFunctional
 
@@ -149,7 +149,7 @@ __all__ = [
 logger = logging.getLogger(__name__)
 
 SCHEMES = ("cnab2", "sbdf2", "trapezoidal")
-_CHECKPOINT_VERSION = 2
+_CHECKPOINT_VERSION = 3  # 3: checked files of fem.cache
 #: Strouhal number ``f D / U_mean`` of the shedding-period estimate (DFG 2D-2: 0.295-0.305).
 _STROUHAL = 0.3
 #: Steps per estimated shedding period that keep the growth rate of the wake's unstable
@@ -641,23 +641,33 @@ def _digest(*arrays):
 
 
 def _save_checkpoint(path, key, step, state, history):
-    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp.npz")
     arrays = {f"state_{k}": np.asarray(val) for k, val in state.items()}
     arrays.update({f"hist_{k}": np.asarray(val) for k, val in history.items()})
-    np.savez(tmp, key=np.array(key), step=np.array(step), **arrays)
-    os.replace(tmp, path)
+    save(path, key, {"step": np.array(step), **arrays})
+
+
+def _checkpoint_parts(arrays, meta):
+    state = {k[6:]: a for k, a in arrays.items() if k.startswith("state_")}
+    history = {k[5:]: list(a) for k, a in arrays.items() if k.startswith("hist_")}
+    return int(arrays["step"]), state, history
 
 
 def _load_checkpoint(path, key):
-    with np.load(path) as data:
-        if str(data["key"]) != key:
-            raise ValueError(
-                f"checkpoint {path} belongs to a different run (other model, scheme, dt, "
-                "initial state or controller); delete it or pass another checkpoint path"
-            )
-        state = {k[6:]: data[k].copy() for k in data.files if k.startswith("state_")}
-        history = {k[5:]: list(data[k]) for k in data.files if k.startswith("hist_")}
-        return int(data["step"]), state, history
+    """Return ``(step, state, history)`` of the checkpoint at ``path``, or None.
+
+    A checkpoint that cannot be used (damaged, or of another run) under
+    :func:`fem.cache_dir` follows the cache's policy: logged, removed, None (the run
+    starts afresh).  Anywhere else it is a path the user chose, not removed: ValueError.
+    """
+    in_cache = path.absolute().is_relative_to(cache_dir())
+    try:
+        return load(path, key, build=_checkpoint_parts, remove=in_cache)
+    except CacheError as err:
+        raise ValueError(
+            f"checkpoint {path} cannot be resumed ({err.cause}): it is damaged or belongs to "
+            "a different run (other model, scheme, dt, initial state or controller); delete "
+            "it or pass another checkpoint path"
+        ) from None
 
 
 # ----------------------------------------------------------------------------- driver
@@ -730,7 +740,10 @@ def simulate(
         Record drag, lift and the pressure difference at every step.
     checkpoint : str or Path, optional
         File to write every ``checkpoint_every`` steps and at the end; if it holds a
-        checkpoint of the same problem, the run resumes from it.
+        checkpoint of the same problem, the run resumes from it.  A file there that is
+        damaged or of another run raises ValueError naming it (it is left alone), unless
+        it lies under :func:`fem.cache_dir`: there it is the cache's, logged, removed
+        and the run starts afresh (:mod:`fem.cache`).
     checkpoint_every : int, optional
     linearize_about : (n_v,) ndarray, optional
         Reference velocity of the implicit convection part of 'cnab2' and 'sbdf2'
@@ -866,8 +879,9 @@ def simulate(
     )
     path = None if checkpoint is None else Path(checkpoint)
     first = 0
-    if path is not None and path.exists():
-        first, state, history = _load_checkpoint(path, key)
+    found = None if path is None else _load_checkpoint(path, key)
+    if found is not None:
+        first, state, history = found
         v, x_K = state.pop("v"), state.pop("x_K")
         p, x_K_prev = state.pop("p"), state.pop("x_K_prev")
         extras = state
