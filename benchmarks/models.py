@@ -56,10 +56,9 @@ def _component(n, h, normal_x, points, nu, wind, convection):
         _second_difference(sizes[1], ghosts[1]), Ix
     )
     A = (nu / h**2) * laplacian
-    if wind is None:
-        return sp.csr_matrix(A)
-    w = [np.broadcast_to(np.asarray(c, dtype=float), points[0].shape) for c in wind(*points)]
-    for k, (size, ghost) in enumerate(zip(sizes, ghosts, strict=True)):
+    w = [] if wind is None else wind(*points)
+    for k, (size, ghost, wk) in enumerate(zip(sizes, ghosts, w, strict=False)):
+        wk = np.broadcast_to(np.asarray(wk, dtype=float), points[0].shape)
         backward, forward = _first_differences(size, ghost)
         backward, forward = (
             (sp.kron(Iy, backward), sp.kron(Iy, forward))
@@ -67,11 +66,13 @@ def _component(n, h, normal_x, points, nu, wind, convection):
             else (sp.kron(backward, Ix), sp.kron(forward, Ix))
         )
         if convection == "central":
-            A = A - sp.diags(w[k] / (2 * h)) @ (backward + forward)
+            A = A - sp.diags(wk / (2 * h)) @ (backward + forward)
         else:  # upwind: the difference towards where the wind comes from
-            A = A - sp.diags(np.maximum(w[k], 0) / h) @ backward
-            A = A - sp.diags(np.minimum(w[k], 0) / h) @ forward
-    return sp.csr_matrix(A)
+            A = A - sp.diags(np.maximum(wk, 0) / h) @ backward
+            A = A - sp.diags(np.minimum(wk, 0) / h) @ forward
+    A = sp.csr_matrix(A)
+    A.eliminate_zeros()  # sp.diags pads its shorter diagonals with stored zeros
+    return A
 
 
 def _patch_columns(x, y, centres, h):
@@ -162,6 +163,7 @@ def mac_stokes(n_cells, *, nu=1.0, wind=None, convection="central", m=5, p=5):
         [sp.kron(sp.identity(n), face_difference), sp.kron(face_difference, sp.identity(n))]
     )
     J = sp.csr_matrix(divergence / h)[1:]
+    J.eliminate_zeros()  # stored zeros would be false edges of the matrix graph
     n_u = n * (n - 1)
     E = sp.identity(2 * n_u, format="csr")
 

@@ -136,7 +136,8 @@ class _Pattern:
           marker-and-cell grid the divergence rows of a cluster of cells sum to the
           flux through the cluster's boundary, so a cluster whose inner faces are
           eliminated before all of its boundary faces has linearly dependent rows, an
-          exactly zero pivot (PARDISO perturbed 3 at 4 x 4 cells and 588 at 100 x 100,
+          exactly zero pivot, and a corner cell can lose both of its faces to its
+          neighbours (PARDISO perturbed 3 pivots at 4 x 4 cells and 588 at 100 x 100,
           shift -1 + 10i; solves fail their check from 10 x 10 cells on).  The price
           is fill: at 100 x 100 cells the complex factor takes 91 MB instead of 55 MB.
 

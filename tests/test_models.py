@@ -20,6 +20,9 @@ def test_sizes_and_full_row_rank(n):
     assert B.shape == (n_v, 3) and C.shape == (2, n_v)
     assert np.linalg.matrix_rank(J.toarray()) == n * n - 1
     np.testing.assert_array_equal(E.toarray(), np.eye(n_v))
+    # no stored zeros: they would be false edges of the graph an elimination order sees
+    assert np.all(J.data != 0) and np.all(A.data != 0)
+    assert np.all(J.getnnz(axis=1) <= 4) and J.getnnz(axis=1).min() == 2
 
 
 def test_documented_size_at_100_cells():
