@@ -52,6 +52,8 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from threadpoolctl import threadpool_limits
 
+from fem.cache import cache_dir, load, save
+
 __all__ = [
     "DATA_FILE",
     "FILE_VISCOSITY",
@@ -95,8 +97,7 @@ def data_path():
 
 
 def _cache_dir():
-    root = os.environ.get("WAKECONTROL_CACHE") or Path.home() / ".cache" / "wakecontrol"
-    path = Path(root) / "external"
+    path = cache_dir() / "external"
     path.mkdir(parents=True, exist_ok=True)
     return path
 
@@ -553,8 +554,30 @@ def _load_sparse(arrays, name):
     )
 
 
+#: Bumped when the cache file changes, so older files are recomputed (2: fem.cache files).
+_CACHE_VERSION = 2
+
+
 def _cache_file(nu, sha1):
-    return _cache_dir() / f"cylinderwake_NV5812_{sha1}_nu{nu:.12g}.npz"
+    return _cache_dir() / f"cylinderwake_NV5812_{sha1}_nu{nu:.12g}_v{_CACHE_VERSION}.npz"
+
+
+def _cached_model(nu, target):
+    """``build`` for :func:`fem.cache.load`: the ExternalModel of a cache file."""
+
+    def build(z, info):
+        info["cached"] = str(target)
+        return ExternalModel(
+            nu=nu,
+            E=_load_sparse(z, "E"),
+            A=_load_sparse(z, "A"),
+            J=_load_sparse(z, "J"),
+            **{k: _readonly(z[k]) for k in ("B", "C", "v_ss", "p_ss", "coords", "xinds", "yinds")},
+            ss_residual=info["ss_residual"],
+            info=info,
+        )
+
+    return build
 
 
 def _readonly(x):
@@ -591,24 +614,10 @@ def external_model(nu=1e-3, *, path=None, cache=True, tol=1e-12):
             "WAKECONTROL_EXTERNAL_DATA to its path"
         )
     target = _cache_file(nu, _file_hash(path))
-    if cache and target.is_file():
-        with np.load(target) as z:
-            info = json.loads(str(z["info"]))
-            if info["ss_residual"] <= tol:
-                info["cached"] = str(target)
-                logger.info("external model at nu=%g from cache %s", nu, target)
-                return ExternalModel(
-                    nu=nu,
-                    E=_load_sparse(z, "E"),
-                    A=_load_sparse(z, "A"),
-                    J=_load_sparse(z, "J"),
-                    **{
-                        k: _readonly(z[k])
-                        for k in ("B", "C", "v_ss", "p_ss", "coords", "xinds", "yinds")
-                    },
-                    ss_residual=info["ss_residual"],
-                    info=info,
-                )
+    found = load(target, target.name, build=_cached_model(nu, target)) if cache else None
+    if found is not None and found.ss_residual <= tol:  # else recomputed to tol
+        logger.info("external model at nu=%g from cache %s", nu, target)
+        return found
     start = time.perf_counter()
     model = load_quadratic_model(path)
     load_seconds = time.perf_counter() - start
@@ -641,14 +650,12 @@ def external_model(nu=1e-3, *, path=None, cache=True, tol=1e-12):
         info=info,
     )
     if cache:
-        arrays = {"info": json.dumps(info)}
+        arrays = {}
         for name in ("E", "A", "J"):
             _save_sparse(arrays, name, getattr(result, name))
         for name in ("B", "C", "v_ss", "p_ss", "coords", "xinds", "yinds"):
             arrays[name] = getattr(result, name)
-        tmp = target.with_suffix(".tmp.npz")
-        np.savez(tmp, **arrays)
-        tmp.replace(target)
+        save(target, target.name, arrays, info)
     return result
 
 

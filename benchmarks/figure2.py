@@ -27,10 +27,12 @@ import numpy as np
 
 import fem
 from fem import timestepping as ts
+from fem.cache import check_writable, load, save
 
 logger = logging.getLogger("benchmarks.figure2")
 
-_CONTROLLER_VERSION = 3  # 2: B_K = beta Y C^T; 3: filter equations to tol / 100
+# 2: B_K = beta Y C^T; 3: filter equations to tol / 100; 4: checked files of fem.cache
+_CONTROLLER_VERSION = 4
 
 
 def parse_controller(text):
@@ -72,10 +74,11 @@ def robust_controller(
     digest = hashlib.sha1(states.picard(ell).tobytes()).hexdigest()
     key += repr((ell, gamma_factor, gamma_from, order, tol, digest))
     path = fem.cache_dir() / f"controller_{hashlib.sha1(key.encode()).hexdigest()[:16]}.npz"
-    if path.exists():
-        with np.load(path) as data:
-            info = json.loads(str(data["info"]))
-            return robust.Controller(data["A"], data["B"], data["C"]), info
+    found = load(
+        path, path.name, build=lambda M, info: (robust.Controller(M["A"], M["B"], M["C"]), info)
+    )
+    if found is not None:
+        return found
     start = time.perf_counter()
     system = model.linearize(states.picard(ell))
     pencil = system.pencil()
@@ -104,7 +107,7 @@ def robust_controller(
         "max_real_eig_A_K": float(np.linalg.eigvals(K.A).real.max()),
         "seconds": time.perf_counter() - start,
     }
-    np.savez(path, A=K.A, B=K.B, C=K.C, info=np.array(json.dumps(info)))
+    save(path, path.name, {"A": K.A, "B": K.B, "C": K.C}, info)
     return K, info
 
 
@@ -170,6 +173,10 @@ def main(argv=None):
     parser.add_argument("--png", default="results/figure2.png")
     parser.add_argument("--out", default="results/figure2.json")
     args = parser.parse_args(argv)
+    try:
+        check_writable(Path(args.png).parent, Path(args.out).parent)
+    except (OSError, ValueError) as err:
+        parser.error(str(err))
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
     for name in ("fem.steady", "fem.cylinder", "skfem", "lowrank.radi"):
         logging.getLogger(name).setLevel(logging.WARNING)

@@ -39,6 +39,7 @@ from pathlib import Path
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from fem.cache import check_writable
 from lowrank import (
     ConvergenceError,
     SaddlePointPencil,
@@ -158,6 +159,10 @@ def main(argv=None):
     args = parser.parse_args(argv)
     args.filter_tol = args.tol / 100 if args.filter_tol is None else args.filter_tol
     out = args.out or Path("results") / f"riccati_{args.model}.json"
+    try:
+        check_writable(out.parent)
+    except (OSError, ValueError) as err:
+        parser.error(str(err))
 
     t0 = time.perf_counter()
     if args.model == "external":

@@ -49,11 +49,18 @@ from queue import Empty
 import numpy as np
 
 import fem
-from benchmarks.store import PickleStore
+from fem.cache import Store, check_writable
 from fem.mesh import cylinder_mesh
-from lowrank.hinf import hinf_norm
+from lowrank.hinf import HinfResult, hinf_norm
 from lowrank.linsolve import DEFAULT_BACKEND
-from lowrank.robust import coprime_perturbation, optimal_gamma, riccati_pair
+from lowrank.results import RiccatiResult
+from lowrank.robust import (
+    GammaResult,
+    RiccatiPair,
+    coprime_perturbation,
+    optimal_gamma,
+    riccati_pair,
+)
 
 logger = logging.getLogger("benchmarks.scaling")
 
@@ -151,10 +158,13 @@ def _riccati_record(pair):
 def checkpoints(level, **options):
     """The finished stages of a level run with ``options``, on disk under the cache.
 
-    A :class:`benchmarks.store.PickleStore` of ``(value, record)`` per stage name.
+    A :class:`fem.cache.Store` of ``(value, record)`` per stage name.
     """
     key = "_".join(f"{k}{options[k]}" for k in sorted(options))
-    return PickleStore(fem.cache_dir() / "scaling" / f"level{level}_{key}")
+    return Store(
+        fem.cache_dir() / "scaling" / f"level{level}_{key}",
+        classes=(RiccatiPair, RiccatiResult, GammaResult, HinfResult),
+    )
 
 
 #: Stages whose results are checkpointed (the others are cheap or hold the model).
@@ -349,9 +359,16 @@ def main(argv=None):
     bad = [level for level in args.levels if level not in fem.LEVELS]
     if bad:
         parser.error(f"levels {bad} are not mesh levels {fem.LEVELS}")
+    try:
+        check_writable(args.out.parent, (args.png or args.out).parent)
+    except (OSError, ValueError) as err:
+        parser.error(str(err))
 
-    data = json.loads(args.out.read_text()) if args.out.exists() else {"levels": []}
-    done = {r["level"]: r for r in data["levels"]}
+    try:
+        data = json.loads(args.out.read_text()) if args.out.exists() else {"levels": []}
+        done = {r["level"]: r for r in data["levels"]}
+    except (ValueError, LookupError, TypeError) as err:
+        parser.error(f"{args.out} is not a scaling result ({err}): move it or pick another --out")
     kwargs = {
         "ell": args.ell,
         "picard": args.picard,

@@ -31,16 +31,17 @@ import hashlib
 import json
 import logging
 import multiprocessing as mp
-import os
 import time
 from pathlib import Path
 
 import numpy as np
 
 import fem
-from benchmarks.store import PickleStore
+from fem.cache import Store, check_writable, load, save
 from lowrank.hinf import hinf_norm
+from lowrank.results import RiccatiResult
 from lowrank.robust import (
+    RiccatiPair,
     central_controller,
     closed_loop_eigenvalues,
     coprime_perturbation,
@@ -82,31 +83,43 @@ _ROW_VERSION = 5
 
 def _row_path(model, l, options):
     key = _cache_key(model, l, {**options, "row_version": _ROW_VERSION})
-    return fem.cache_dir() / "table1" / f"row-{key}.json"
+    return fem.cache_dir() / "table1" / f"row-{key}.npz"
+
+
+def _checked_row(arrays, row):
+    """``build`` for :func:`fem.cache.load`: a row whose verdict fits its numbers."""
+    if row["guaranteed"] != (row["delta_hinf"] < row["gamma_inv"]):
+        raise ValueError(
+            f"guaranteed = {row['guaranteed']} contradicts ||Delta|| = {row['delta_hinf']} "
+            f"and 1/gamma = {row['gamma_inv']}"
+        )
+    return row
 
 
 def cached_row(model, l, options=OPTIONS, *, states=None, refresh=False):
     """Return the row of ``l`` from the disk cache, computing and storing it if missing.
 
     ``states`` (steady states with at least ``l`` Picard iterates) are computed when
-    needed and not given; ``refresh`` recomputes a cached row.
+    needed and not given; ``refresh`` recomputes a cached row.  A cached row that fails
+    its check (:mod:`fem.cache`, and ``guaranteed`` against its norms) is recomputed.
     """
     path = _row_path(model, l, options)
-    if path.exists() and not refresh:
+    row = None if refresh else load(path, path.name, build=_checked_row)
+    if row is not None:
         logger.info("l = %d: cached (%s)", l, path)
-        return json.loads(path.read_text())
+        return row
     if states is None:
         states = model.steady_states(picard_steps=max(10, l))
     row = table1_row(model, states, l, **options)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(f".{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(row, indent=1))
-    tmp.replace(path)  # atomic: concurrent runs never read half a row
+    save(path, path.name, meta=row)
     return row
 
 
-class PairStore(PickleStore):
-    """Riccati pairs on disk, keyed by gamma: one pickle per pair in ``directory``."""
+class PairStore(Store):
+    """Riccati pairs on disk, keyed by gamma: one checked file per pair in ``directory``."""
+
+    def __init__(self, directory):
+        super().__init__(directory, classes=(RiccatiPair, RiccatiResult))
 
     def _stem(self, gamma):
         return f"pair-{float(gamma)!r}"
@@ -183,8 +196,7 @@ def table1_row(
     stage("actual_margin", t)
 
     # Keep the pairs the row rests on (2-3 GB of search pairs per row at level 2 otherwise).
-    for g in set(pairs) - {np.inf, gamma.gamma, gamma_K}:
-        del pairs[g]
+    pairs.retain({np.inf, gamma.gamma, gamma_K})
     top = loop.eigenvalues[0]
     return {
         "l": l,
@@ -258,6 +270,10 @@ def main(argv=None):
         parser.error("--gamma-factor must be larger than 1")
     if args.workers < 1:
         parser.error("--workers must be at least 1")
+    try:
+        check_writable(args.out.parent)
+    except (OSError, ValueError) as err:
+        parser.error(str(err))
 
     start = time.perf_counter()
     model = fem.cylinder_wake(level=args.level)

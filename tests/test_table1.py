@@ -3,6 +3,7 @@ import pytest
 
 import fem
 from benchmarks.table1 import PairStore, markdown
+from fem.cache import save
 
 
 def test_pair_store_roundtrip(tmp_path):
@@ -50,8 +51,7 @@ def test_main_collects_rows_from_workers_in_order(model, states, tmp_path):
             "actual_margin": 0.1,
         }
         path = table1._row_path(model, l, table1.OPTIONS)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(row))
+        save(path, path.name, meta=row)
         fake[l] = row
     out = tmp_path / "table1.json"
     table1.main(["--level", "0", "--ells", "5", "3", "--workers", "2", "--out", str(out)])
