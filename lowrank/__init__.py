@@ -5,8 +5,15 @@ from .newton import newton_adi
 from .pencils import LowRankUpdate, Pencil, SaddlePointPencil, SparsePencil
 from .radi import radi
 from .residuals import factored_norm, gram_norm, lyapunov_residual, riccati_residual
-from .results import ConvergenceError, ConvergenceWarning, LyapunovResult, RiccatiResult
+from .results import (
+    ConvergenceError,
+    ConvergenceWarning,
+    LyapunovResult,
+    RiccatiResult,
+    UnstableSystemError,
+)
 from .shifts import hamiltonian_shift, penzl_shifts, projection_shifts, ritz_values
+from .stability import StabilityResult, require_stable, stability
 
 __all__ = [
     "Pencil",
@@ -24,6 +31,10 @@ __all__ = [
     "RiccatiResult",
     "ConvergenceError",
     "ConvergenceWarning",
+    "UnstableSystemError",
+    "stability",
+    "require_stable",
+    "StabilityResult",
     "projection_shifts",
     "hamiltonian_shift",
     "penzl_shifts",

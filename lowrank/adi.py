@@ -29,6 +29,7 @@ from ._checks import check_count, check_factor, check_tolerance
 from .residuals import gram_norm
 from .results import LyapunovResult, not_converged
 from .shifts import check_shifts, projection_shifts, solve_nearby
+from .stability import require_stable
 
 __all__ = ["lradi"]
 
@@ -57,13 +58,17 @@ def lradi(
     shifts="projection",
     callback=None,
     warn=False,
+    check_stability=True,
 ):
     r"""Solve a Lyapunov equation by low-rank ADI; ``X ~ Z Z^T``.
 
     ``trans=False``: :math:`A X E^T + E X A^T + B B^T = 0`.
     ``trans=True``: :math:`A^T X E + E^T X A + B B^T = 0` (pass ``C^T`` as ``B`` for the
     observability equation).  Projected on ``ker J`` for saddle-point pencils.
-    The pencil must be stable (on ``ker J``).
+    The pencil must be stable (on ``ker J``): for an unstable one the equation has no
+    positive semidefinite solution, yet the residual can still fall below ``tol`` (on
+    the open-loop cylinder wake to 7e-11: the stiff input directions of the Robin slits
+    dominate the constant term and hide the unstable mode), so it is tested first.
 
     Parameters
     ----------
@@ -82,6 +87,9 @@ def lradi(
         ``callback(iteration, rel_residual)`` after every step.
     warn : bool
         Warn instead of raising ConvergenceError when ``tol`` is not reached.
+    check_stability : bool or dict
+        Test the pencil's stability first (`lowrank.stability.require_stable`; a dict
+        holds its options).  Switch it off only for a pencil known to be stable.
 
     Returns
     -------
@@ -92,12 +100,17 @@ def lradi(
     ValueError
         For ``B`` of another shape, complex or non-finite, ``tol`` outside (0, 1) or a
         ``maxiter`` that is not a positive integer.
+    UnstableSystemError
+        If the pencil has an eigenvalue on or right of the imaginary axis.
     ConvergenceError
         Carrying the partial result, unless ``warn``.
     """
     tol = check_tolerance(tol, "tol")
     maxiter = check_count(maxiter, "maxiter")
     W0 = pencil.project(check_factor(B, (pencil.n, "m"), "B"))
+    if check_stability:
+        options = check_stability if isinstance(check_stability, dict) else {}
+        require_stable(pencil, "the pencil of the Lyapunov equation", **options)
     return _lradi(
         pencil,
         W0,

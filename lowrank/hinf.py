@@ -29,6 +29,8 @@ from threadpoolctl import threadpool_limits
 
 from ._checks import check_tolerance
 from .eigs import rightmost_eigenvalues
+from .results import UnstableSystemError
+from .stability import require_stable
 from .transfer import DenseSystem, DescriptorSystem, SystemSum, sample_frequencies
 
 __all__ = [
@@ -43,10 +45,6 @@ __all__ = [
 logger = logging.getLogger(__name__)
 
 _EPS = np.finfo(float).eps
-
-
-class UnstableSystemError(ValueError):
-    """The system has a pole on or to the right of the imaginary axis."""
 
 
 class HinfConvergenceError(RuntimeError):
@@ -287,16 +285,6 @@ def _eigenvalues_near(pencil, center, *, k=6):
         return np.zeros(0, dtype=complex)
 
 
-def _check_eigenvalues(lam, where):
-    bad = lam[lam.real >= -1e-10 * np.abs(lam)]
-    if bad.size:
-        raise UnstableSystemError(
-            f"the system is not stable: eigenvalue {bad[np.argmax(bad.real)]:.6g} of the "
-            f"pencil (found near {where}) is on or right of the imaginary axis, so the "
-            "H-inf norm is infinite. Stabilize the system first (e.g. by a feedback)"
-        )
-
-
 def _real_block(Z):
     """Columns of real and imaginary parts, zero columns dropped."""
     Z = np.asarray(Z)
@@ -464,6 +452,8 @@ class HinfResult:
     converged : bool
     history : tuple of (float, float, float)
         ``(w, reduced value, full value)`` per iteration.
+    stability : tuple of StabilityResult
+        The global stability test of each pencil (empty without ``check_stability``).
     """
 
     norm: float
@@ -480,6 +470,7 @@ class HinfResult:
     seconds: float
     converged: bool
     history: tuple
+    stability: tuple = ()
 
 
 def _as_sum(G):
@@ -505,7 +496,6 @@ def hinf_norm(
     secondary_ratio=0.5,
     polish_steps=3,
     check_stability=True,
-    peak_arnoldi=False,
     executor=None,
     workers=None,
     warn=False,
@@ -529,9 +519,11 @@ def hinf_norm(
        other local maxima above ``secondary_ratio * norm`` have been checked against the
        full model; then polish the peak by Newton steps on the full model (exact first
        derivative, second derivative of the reduced model).
-    5. Stability: eigenvalues near the origin and near the peak (shift-invert Arnoldi),
-       and the reduced model's unstable poles re-checked on the full pencil.  This checks
-       the regions that matter; it is not a proof of stability.
+    5. Stability, before any sample: the global test `lowrank.stability.require_stable`
+       on every pencil of ``G`` (an unstable system has no H-inf norm, and sampling the
+       imaginary axis alone cannot tell: the open-loop cylinder wake's unstable pole
+       sits at its largest sampled value), and at the end the reduced model's unstable
+       poles re-checked on the full pencil.
 
     Parameters
     ----------
@@ -555,10 +547,11 @@ def hinf_norm(
         Reduced local maxima above this fraction of the norm are checked.
     polish_steps : int
         Newton steps on the full model at the end.
-    check_stability : bool
-        Arnoldi near the origin and the Ritz test of the reduced model's unstable poles.
-    peak_arnoldi : bool
-        Also run Arnoldi near ``i * peak_frequency`` (about 150 more solves per pencil).
+    check_stability : bool or dict
+        The global stability test of every pencil (a dict: options of
+        `lowrank.stability.stability`) and the Ritz test of the reduced model's unstable
+        poles.  Only switch it off for a system known to be stable: the norm of an
+        unstable one is meaningless.
     executor : concurrent.futures.Executor, optional
         Batches of frequencies (seeds, secondary checks) are evaluated in parallel.
     workers : int, optional
@@ -592,7 +585,6 @@ def hinf_norm(
             secondary_ratio=secondary_ratio,
             polish_steps=polish_steps,
             check_stability=check_stability,
-            peak_arnoldi=peak_arnoldi,
             executor=executor,
             workers=workers,
             warn=warn,
@@ -611,7 +603,6 @@ def _hinf_norm(  # noqa: D103 (documented in hinf_norm)
     secondary_ratio,
     polish_steps,
     check_stability,
-    peak_arnoldi,
     executor,
     workers,
     warn,
@@ -632,12 +623,17 @@ def _hinf_norm(  # noqa: D103 (documented in hinf_norm)
         extra += sum(int(getattr(p, "factorizations", 0)) for p in pencils) - before
         return out
 
-    # Seeds: the origin (with the stability check there) and lightly damped eigenvalues.
+    stability = ()
+    if check_stability:
+        options = check_stability if isinstance(check_stability, dict) else {}
+        stability = tuple(
+            factorize_delta(require_stable, p, "the system's pencil", **options)
+            for p in pencils
+        )
+    # Seeds: the eigenvalues near the origin, lightly damped ones first.
     lam = np.zeros(0, dtype=complex)
     if check_stability or (pole_seeds and frequencies is None):
         lam = np.concatenate([factorize_delta(_eigenvalues_near, p, 0.0) for p in pencils])
-        if check_stability:
-            _check_eigenvalues(lam, "the origin")
     samples = {}
 
     def add(batch):
@@ -766,13 +762,6 @@ def _hinf_norm(  # noqa: D103 (documented in hinf_norm)
         logger.info("hinf polish: %.10g at w = %.10g", new[0].sigma_max, new[0].omega)
 
     peak = best_sample()
-    if check_stability and peak_arnoldi and peak.omega > 0:
-        _check_eigenvalues(
-            np.concatenate(
-                [factorize_delta(_eigenvalues_near, p, 1j * peak.omega) for p in pencils]
-            ),
-            f"the peak i*{peak.omega:.6g}",
-        )
     if check_stability:
         for basis in bases:
             _check_reduced_poles(basis)
@@ -797,6 +786,7 @@ def _hinf_norm(  # noqa: D103 (documented in hinf_norm)
         seconds=time.perf_counter() - t0,
         converged=converged,
         history=tuple(history),
+        stability=stability,
     )
     if not converged:
         message = (

@@ -7,7 +7,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["LyapunovResult", "RiccatiResult", "ConvergenceError", "ConvergenceWarning"]
+__all__ = [
+    "LyapunovResult",
+    "RiccatiResult",
+    "ConvergenceError",
+    "ConvergenceWarning",
+    "UnstableSystemError",
+]
 
 
 @dataclass(frozen=True)
@@ -126,6 +132,21 @@ class ConvergenceError(np.linalg.LinAlgError):
     def __reduce__(self):
         # picklable with its result, so that it reaches the parent of a worker process
         # (the default pickles only the message, and unpickling then fails in the parent)
+        return type(self), (self.args[0], self.result)
+
+
+class UnstableSystemError(ValueError):
+    """A pencil or system has an eigenvalue on or right of the imaginary axis.
+
+    ``result`` holds the `lowrank.stability.StabilityResult` that found it (None for
+    the poles of a small dense system).
+    """
+
+    def __init__(self, message, result=None):
+        super().__init__(message)
+        self.result = result
+
+    def __reduce__(self):
         return type(self), (self.args[0], self.result)
 
 

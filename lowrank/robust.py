@@ -38,6 +38,7 @@ from .eigs import rightmost_eigenvalues
 from .hinf import hinf_norm
 from .pencils import LowRankUpdate, SaddlePointPencil, SparsePencil
 from .radi import radi
+from .stability import require_stable, stability
 from .transfer import DescriptorSystem
 
 __all__ = [
@@ -54,6 +55,7 @@ __all__ = [
     "coprime_perturbation",
     "closed_loop_pencil",
     "closed_loop_eigenvalues",
+    "closed_loop_stability",
     "robustness_margin",
 ]
 
@@ -637,7 +639,8 @@ def coprime_factors(pencil, B, C, pair, *, check_stability=True):
     pair : RiccatiPair
         Its filter factor gives ``Y``.
     check_stability : bool
-        Raise ValueError if ``A_LC`` has an eigenvalue with nonnegative real part.
+        Raise `UnstableSystemError` if ``A_LC`` has an eigenvalue with nonnegative real
+        part (the global test `lowrank.stability.require_stable`).
 
     Returns
     -------
@@ -646,13 +649,11 @@ def coprime_factors(pencil, B, C, pair, *, check_stability=True):
     L = _observer_gain(pencil, C, pair)
     observer = LowRankUpdate(pencil, L, C.T)
     if check_stability:
-        lam = rightmost_eigenvalues(observer, k=4, shifts=(0.0,), return_eigenvectors=False)
-        if lam.eigenvalues[0].real >= 0:
-            raise ValueError(
-                f"A_LC = A - beta E Y C^T C is not stable (eigenvalue "
-                f"{lam.eigenvalues[0]:.4g}): the coprime factorization (14) does not exist "
-                "for this linearization and Y"
-            )
+        require_stable(
+            observer,
+            "A_LC = A - beta E Y C^T C (the coprime factorization (14) does not exist for "
+            "this linearization and Y)",
+        )
     p, m = C.shape[0], B.shape[1]
     D = np.hstack([np.zeros((p, m)), np.eye(p)])
     return DescriptorSystem(observer, np.hstack([B, -L]), C, D)
@@ -738,7 +739,11 @@ def closed_loop_pencil(pencil, B, C, controller):
 
 
 def closed_loop_eigenvalues(pencil, B, C, controller, *, k=6, shifts=(0.0,)):
-    """Rightmost eigenvalues of the closed loop (see `closed_loop_pencil`).
+    """The closed loop's eigenvalues nearest ``shifts`` (see `closed_loop_pencil`).
+
+    A local search (shift-and-invert Arnoldi): it says nothing about eigenvalues far
+    from the shifts, such as an unstable controller state; `closed_loop_stability`
+    decides stability.
 
     Returns
     -------
@@ -746,6 +751,26 @@ def closed_loop_eigenvalues(pencil, B, C, controller, *, k=6, shifts=(0.0,)):
     """
     loop = closed_loop_pencil(pencil, B, C, controller)
     return rightmost_eigenvalues(loop, k=k, shifts=shifts, return_eigenvectors=False)
+
+
+def closed_loop_stability(pencil, B, C, controller, **options):
+    """The global stability test (`lowrank.stability.stability`) of the closed loop.
+
+    Parameters
+    ----------
+    pencil : SparsePencil or SaddlePointPencil
+    B : (n, m) ndarray
+    C : (p, n) ndarray
+    controller : Controller or FullOrderController
+    **options
+        Passed to `lowrank.stability.stability` (e.g. ``near=(0.0, 0.5 + 11j)`` to
+        have the rightmost eigenvalue's value).
+
+    Returns
+    -------
+    StabilityResult
+    """
+    return stability(closed_loop_pencil(pencil, B, C, controller), **options)
 
 
 def robustness_margin(pencil, B, C, controller, pair, **options):

@@ -1,0 +1,341 @@
+r"""A global stability test of a pencil by Arnoldi on a Cayley transform.
+
+For a real ``sigma > 0`` the Cayley transform of the pencil ``(E, A)`` (on ``ker J`` for
+saddle-point pencils),
+
+.. math:: T = (A - \sigma E)^{-1} (A + \sigma E), \qquad
+          \mu = \frac{\lambda + \sigma}{\lambda - \sigma},
+
+maps the open right half-plane outside the unit circle and the open left half-plane
+inside it: ``|mu| > 1`` exactly when ``Re lambda > 0``, with
+
+.. math:: |\mu|^2 - 1 = \frac{4 \sigma \operatorname{Re}\lambda}{|\lambda - \sigma|^2}.
+
+So the eigenvalues of largest modulus of ``T`` (ARPACK, ``which='LM'``) are every unstable
+eigenvalue of the pencil, followed by the stable ones closest to the unit circle.  ``T x``
+is ``pencil.solve_shifted(-sigma, A x + sigma E x)``: one real factorization and only the
+protocol's operations.  Written this way (not as ``x + 2 sigma (A - sigma E)^{-1} E x``)
+the solves return vectors in ``ker J``, so the infinite eigenvalues of an index-2 pencil
+map to ``mu = 0`` instead of onto the unit circle.
+
+Each Ritz pair ``(mu, v)`` is classified by the pencil itself, not by ``|mu|``: very stiff
+stable modes (the Robin penalty of the cylinder wake's control slits puts eigenvalues at
+-1e7 to -1e8) sit within ``2 sigma / |lambda|`` of the circle, where the Ritz value's
+modulus is not accurate enough to tell the sides apart, while their Rayleigh quotient
+``v^H A v / v^H E v`` is unmistakable.  A Ritz pair whose quotient lies right of the axis,
+or whose Ritz value lies outside the circle, is refined by shift-and-invert Arnoldi at
+its estimate (`lowrank.eigs.rightmost_eigenvalues`) before it is reported.
+
+What the test guarantees, and what it cannot:
+
+- An eigenvalue reported unstable is an eigenvalue of the pencil (its residual is in the
+  result) with ``Re lambda >= 0``: no false alarms.
+- "Stable" means: ARPACK converged the ``k`` eigenvalues of largest ``|mu|`` to ``tol``,
+  none of them is right of the axis, and the others have ``|mu| <= r`` (``r`` the
+  smallest modulus of the ``k``, times ``1 + tol``), i.e. lie in the disk
+  ``|lambda + sigma| <= r |lambda - sigma|`` of the left half-plane, whose rightmost
+  point ``-sigma (1 - r) / (1 + r)`` is ``StabilityResult.bound``.
+- It rests on Arnoldi's premise that no eigenvalue of larger modulus was missed.  That
+  holds for eigenvalues whose ``|mu| - 1`` exceeds ``tol`` (outliers of the transformed
+  spectrum converge first), not for an unstable eigenvalue with
+  ``Re lambda < tol |lambda - sigma|^2 / (2 sigma)``, which is indistinguishable from the
+  stable cluster at the circle: at ``sigma = 100`` and ``tol = 1e-4`` that is
+  ``Re lambda < 0.005`` for ``|lambda| < 10`` and ``Re lambda < 0.5`` at
+  ``|lambda| = 1000``.  `StabilityResult.resolution` gives the threshold at any
+  ``lambda``.  Choose ``sigma`` near the moduli of the modes that matter (it sets where
+  the test is sharpest).
+
+Source: the Cayley transform for rightmost eigenvalues, Meerbergen & Spence,
+"Implicitly restarted Arnoldi with purification for the shift-invert transformation",
+Math. Comp. 66 (1997), and Meerbergen, Spence & Roose, "Shift-invert and Cayley
+transforms for detection of rightmost eigenvalues of nonsymmetric matrices", BIT 34
+(1994); Garratt's test functions for the index-2 flow pencils.
+"""
+
+from __future__ import annotations
+
+import logging
+import numbers
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse.linalg as spla
+
+from ._checks import check_count, check_tolerance
+from .eigs import rightmost_eigenvalues
+from .results import UnstableSystemError
+
+__all__ = ["StabilityResult", "require_stable", "stability"]
+
+logger = logging.getLogger(__name__)
+
+#: Eigenvalues with ``Re lambda >= -_ON_AXIS |lambda|`` count as on the axis (rounding
+#: leaves an imaginary eigenvalue's real part at about eps |lambda|, of either sign).
+_ON_AXIS = 1e-10
+
+
+@dataclass(frozen=True)
+class StabilityResult:
+    """Outcome of `stability`.
+
+    Attributes
+    ----------
+    stable : bool
+        No eigenvalue with ``Re lambda >= 0`` found, and ARPACK converged (module
+        docstring: what this guarantees).
+    unstable : (u,) complex ndarray
+        The eigenvalues found on or right of the imaginary axis (``Re lambda >=
+        -1e-10 |lambda|``), refined, rightmost first.
+    eigenvalues : complex ndarray
+        Every eigenvalue the test computed (the ``k`` of largest ``|mu|`` and those
+        near the ``near`` points), rightmost first.
+    residuals : ndarray
+        ``||Pi^T (A v - lambda E v)|| / (||A v|| + |lambda| ||E v||)`` of each.
+    bound : float
+        Every eigenvalue not computed has ``Re lambda <= bound`` (``nan`` when the ``k``
+        computed ones do not leave a radius below ``1 / (1 + tol)``: raise ``k``).
+    sigma : float
+        The Cayley pole of the converged run.
+    tol : float
+    solves : int
+        Shifted solves (matrix-vector products with ``T``) of the Arnoldi run.
+    factorizations : int
+        New factorizations, including those of refinements.
+    seconds : float
+    """
+
+    stable: bool
+    unstable: np.ndarray
+    eigenvalues: np.ndarray
+    residuals: np.ndarray
+    bound: float
+    sigma: float
+    tol: float
+    solves: int
+    factorizations: int
+    seconds: float
+
+    @property
+    def rightmost(self):
+        """The computed eigenvalue of largest real part.
+
+        The rightmost of the spectrum when it is unstable or near a ``near`` point;
+        otherwise only ``bound`` holds for the eigenvalues not computed.
+        """
+        return complex(self.eigenvalues[0])
+
+    def resolution(self, lam):
+        """Smallest ``Re lambda`` at eigenvalue ``lam`` that the test is sure to see."""
+        return self.tol * abs(complex(lam) - self.sigma) ** 2 / (2 * self.sigma)
+
+
+def _cayley_operator(pencil, sigma, counter):
+    def matvec(x):
+        counter[0] += 1
+        x = np.asarray(x).reshape(-1)
+        return pencil.solve_shifted(-sigma, pencil.apply_A(x) + sigma * pencil.apply_E(x))
+
+    return spla.LinearOperator((pencil.n, pencil.n), matvec=matvec, dtype=float)
+
+
+def _rayleigh(pencil, V):
+    """Rayleigh quotients ``v^H A v / v^H E v`` and their relative residuals."""
+    AV, EV = pencil.apply_A(V), pencil.apply_E(V)
+    lam = np.einsum("ij,ij->j", V.conj(), AV) / np.einsum("ij,ij->j", V.conj(), EV)
+    R = pencil.project(AV - EV * lam)
+    scale = np.linalg.norm(AV, axis=0) + np.abs(lam) * np.linalg.norm(EV, axis=0)
+    return lam, np.linalg.norm(R, axis=0) / scale
+
+
+def _near(pencil, point, k=2):
+    """The ``k`` eigenvalues nearest ``point`` (shift-and-invert Arnoldi), residuals."""
+    found = rightmost_eigenvalues(
+        pencil, k=min(k, pencil.n - 2), shifts=(point,), tol=1e-10, return_eigenvectors=False
+    )
+    return found.eigenvalues, found.residuals
+
+
+def _refine(pencil, lam, residual, guess):
+    """The eigenvalue nearest ``guess`` unless the Rayleigh quotient ``lam`` is one."""
+    if residual <= 1e-8:
+        return lam, residual
+    try:
+        values, residuals = _near(pencil, guess)
+    except np.linalg.LinAlgError:  # guess is an eigenvalue to working precision
+        return lam, residual
+    nearest = int(np.argmin(np.abs(values - guess)))
+    return complex(values[nearest]), float(residuals[nearest])
+
+
+def stability(
+    pencil, *, sigma=(100.0, 10.0, 1000.0), near=(), k=6, ncv=40, tol=1e-4, maxiter=30, seed=0
+):
+    """Find every eigenvalue of the pencil right of the imaginary axis, or show none is.
+
+    Arnoldi on the Cayley transform (module docstring, which states what "stable"
+    guarantees and what it cannot).
+
+    Parameters
+    ----------
+    pencil : Pencil
+        Any pencil of the protocol; for saddle-point pencils the eigenvalues on ``ker J``.
+    sigma : float or sequence of float, optional
+        Cayley poles, real and positive, tried in turn until Arnoldi converges (one
+        factorization each).  The test is sharpest for eigenvalues of modulus near
+        ``sigma``, and slow where many lie close to the imaginary axis relative to
+        their distance from ``sigma``: 100 suits the cylinder wake in units of D and
+        U_max (critical modes of moduli 1-20, stiff slit modes at -1e7), 10 lightly
+        damped oscillators of frequencies 0.1-100.
+    near : sequence of complex, optional
+        Points near which the rightmost eigenvalues are expected (for the cylinder
+        wake ``0`` and ``0.5 + 11j``, the shedding mode): the two eigenvalues nearest
+        each are computed by shift-and-invert Arnoldi (one more factorization each)
+        and join the result, so that `StabilityResult.rightmost` is the value of the
+        rightmost eigenvalue and not only a stable bound.
+    k : int, optional
+        Eigenvalues of largest ``|mu|`` to converge.
+    ncv : int, optional
+        Arnoldi basis size.
+    tol : float, optional
+        ARPACK's relative tolerance on ``mu``; it sets the resolution.
+    maxiter : int, optional
+        ARPACK restarts per ``sigma``: a pole at which Arnoldi converges slowly gives way
+        to the next (on lightly damped oscillators 100 needed about 4,000 solves, 10
+        only 72).
+    seed : int, optional
+        Seed of the random start vector.
+
+    Returns
+    -------
+    StabilityResult
+
+    Raises
+    ------
+    ValueError
+        For a ``sigma`` that is not positive and finite, or bad ``k``, ``ncv``, ``tol``.
+    numpy.linalg.LinAlgError
+        If ARPACK converges at no ``sigma`` (raise ``maxiter`` or ``ncv``, or give
+        other ``sigma``): an unconverged run certifies nothing.
+
+    Notes
+    -----
+    Pencils do not change after construction, so the result is kept on the pencil
+    (per set of options) and a second test of the same pencil costs nothing: the
+    coprime factors are tested when they are built and again by `hinf_norm`.
+    """
+    sigmas = tuple(np.atleast_1d(sigma).tolist())
+    if not sigmas or not all(
+        isinstance(s, numbers.Real) and np.isfinite(s) and s > 0 for s in sigmas
+    ):
+        raise ValueError(f"sigma must be positive real numbers, got {sigma!r}")
+    tol = check_tolerance(tol, "tol")
+    k = check_count(k, "k")
+    if k > pencil.n - 2:
+        raise ValueError(f"k must be at most n - 2 = {pencil.n - 2}, got {k}")
+    ncv = min(pencil.n - 1, max(check_count(ncv, "ncv"), 2 * k + 1))
+    near = tuple(complex(z) for z in near)
+    if not all(np.isfinite(z) for z in near):
+        raise ValueError(f"near must hold finite points, got {near}")
+    options = (sigmas, near, k, ncv, tol, check_count(maxiter, "maxiter"), seed)
+    memo = getattr(pencil, "__dict__", {}).setdefault("_stability_results", {})
+    if options not in memo:
+        memo[options] = _stability(pencil, *options)
+    return memo[options]
+
+
+def _dominant(pencil, sigmas, k, ncv, tol, maxiter, seed, counter):
+    """``(sigma, mu, V)``: the first Cayley pole at which ARPACK converges, its Ritz pairs."""
+    failures = []
+    for sigma in sigmas:
+        op = _cayley_operator(pencil, sigma, counter)
+        v0 = op.matvec(np.random.default_rng(seed).standard_normal(pencil.n))  # in ker J
+        try:
+            return (
+                sigma,
+                *spla.eigs(op, k=k, which="LM", ncv=ncv, tol=tol, maxiter=maxiter, v0=v0),
+            )
+        except spla.ArpackNoConvergence as err:
+            failures.append(f"{len(err.eigenvalues)} of {k} at sigma = {sigma:g}")
+            logger.info("stability: Arnoldi did not converge at sigma = %g", sigma)
+    raise np.linalg.LinAlgError(
+        f"stability: Arnoldi on the Cayley transform converged {', '.join(failures)} in "
+        f"{maxiter} restarts: nothing is certified; raise maxiter or ncv, or give other "
+        "sigma values (near the moduli of the eigenvalues that matter)"
+    )
+
+
+def _stability(pencil, sigmas, near, k, ncv, tol, maxiter, seed):  # noqa: D103 (stability)
+    start = time.perf_counter()
+    factorizations0 = pencil.factorizations
+    counter = [0]
+    sigma, mu, V = _dominant(pencil, sigmas, k, ncv, tol, maxiter, seed, counter)
+    lam, residuals = _rayleigh(pencil, V)
+    # Refine what may be unstable: a quotient right of the axis, or a Ritz value clearly
+    # outside the circle (within tol of it, a stable quotient is a stiff mode's).
+    for j in np.flatnonzero((lam.real >= -_ON_AXIS * np.abs(lam)) | (np.abs(mu) > 1 + tol)):
+        guess = lam[j] if lam[j].real >= 0 else sigma * (mu[j] + 1) / (mu[j] - 1)
+        lam[j], residuals[j] = _refine(pencil, lam[j], residuals[j], guess)
+    for point in near:
+        values, errors = _near(pencil, point)
+        lam, residuals = np.concatenate([lam, values]), np.concatenate([residuals, errors])
+    order = np.argsort(-lam.real, kind="stable")
+    lam, residuals = lam[order], residuals[order]
+    # ARPACK's k are the largest moduli to within tol: the others are below radius.
+    radius = float(np.min(np.abs(mu))) * (1 + tol)
+    bound = -sigma * (1 - radius) / (1 + radius) if radius < 1 else np.nan
+    unstable = lam[lam.real >= -_ON_AXIS * np.abs(lam)]
+    result = StabilityResult(
+        stable=unstable.size == 0,
+        unstable=unstable,
+        eigenvalues=lam,
+        residuals=residuals,
+        bound=float(bound),
+        sigma=sigma,
+        tol=tol,
+        solves=counter[0],
+        factorizations=pencil.factorizations - factorizations0,
+        seconds=time.perf_counter() - start,
+    )
+    logger.info(
+        "stability (sigma %g): %s, rightmost %.6g%+.6gj, %d solves, %.1f s",
+        sigma,
+        "stable" if result.stable else f"{unstable.size} unstable",
+        result.rightmost.real,
+        result.rightmost.imag,
+        result.solves,
+        result.seconds,
+    )
+    return result
+
+
+def require_stable(pencil, what="the pencil", **options):
+    """Return `stability` of the pencil, raising if it finds an unstable eigenvalue.
+
+    Parameters
+    ----------
+    pencil : Pencil
+    what : str
+        What the pencil is, for the message (e.g. ``"the closed loop"``).
+    **options
+        Passed to `stability`.
+
+    Returns
+    -------
+    StabilityResult
+
+    Raises
+    ------
+    UnstableSystemError
+        Naming the rightmost unstable eigenvalue and its residual.
+    """
+    result = stability(pencil, **options)
+    if not result.stable:
+        top = complex(result.unstable[0])
+        raise UnstableSystemError(
+            f"{what} is not stable: eigenvalue {top.real:.6g}{top.imag:+.6g}j (and "
+            f"{result.unstable.size - 1} more with Re >= 0; residual "
+            f"{result.residuals[0]:.1e}) lies on or right of the imaginary axis",
+            result,
+        )
+    return result

@@ -1,0 +1,128 @@
+"""The global stability test against dense eigenvalues, and its users."""
+
+import numpy as np
+import pytest
+import scipy.linalg as sla
+import scipy.sparse as sp
+
+from benchmarks.models import mac_stokes
+from lowrank import lradi
+from lowrank.hinf import hinf_norm
+from lowrank.pencils import SaddlePointPencil, SparsePencil
+from lowrank.results import UnstableSystemError
+from lowrank.robust import Controller, closed_loop_eigenvalues, closed_loop_stability
+from lowrank.stability import require_stable, stability
+from lowrank.transfer import DescriptorSystem
+
+
+def normal_system(n=200, planted=(), seed=1):
+    """A normal matrix with stable eigenvalues in [-100, -0.1] and ``planted`` ones."""
+    rng = np.random.default_rng(seed)
+    planted = [complex(z) for z in planted]
+    size = sum(1 if z.imag == 0 else 2 for z in planted)
+    blocks = [np.diag(-np.geomspace(0.1, 100, n - size))]
+    for z in planted:  # z, or a real 2 x 2 block with eigenvalues z, conj(z)
+        block = [[z.real]] if z.imag == 0 else [[z.real, z.imag], [-z.imag, z.real]]
+        blocks.append(np.array(block))
+    Q, _ = np.linalg.qr(rng.standard_normal((n, n)))
+    return Q @ sla.block_diag(*blocks) @ Q.T
+
+
+@pytest.fixture(scope="module")
+def wake(model, states):
+    return model.linearize(states.v_inf)
+
+
+def test_finds_the_unstable_wake_modes(wake):
+    result = stability(wake.pencil())
+    assert not result.stable
+    assert np.sort(result.unstable.imag) == pytest.approx([-11.3202, 11.3202], abs=1e-3)
+    assert result.unstable.real == pytest.approx([0.680, 0.680], abs=1e-3)
+    assert result.residuals[:2].max() < 1e-8
+    with pytest.raises(UnstableSystemError, match=r"0\.679\d+[+-]11\.32") as err:
+        require_stable(wake.pencil(), "the open-loop wake")
+    assert err.value.result.unstable.size == 2
+
+
+@pytest.mark.parametrize(
+    "planted", [(40.0,), (300.0,), (0.05 + 40j,), (0.5 + 2000j,), (0.0 + 3j, -1 + 1j)]
+)
+def test_planted_unstable_modes_are_found(planted):
+    dense = normal_system(planted=planted)
+    result = stability(SparsePencil(None, sp.csr_matrix(dense)))
+    expected = [z for z in planted for z in (z, np.conj(z)) if z.real >= 0]
+    assert not result.stable
+    found = np.sort_complex(result.unstable)
+    assert found == pytest.approx(np.sort_complex(np.unique(expected)), abs=1e-8)
+
+
+def test_stable_system_gets_a_bound_that_holds():
+    dense = normal_system()
+    result = stability(SparsePencil(None, sp.csr_matrix(dense)), near=(0.0,))
+    assert result.stable and result.unstable.size == 0
+    assert result.rightmost == pytest.approx(-0.1, rel=1e-8)
+    lam = np.linalg.eigvals(dense)
+    computed = np.abs(lam[:, None] - result.eigenvalues[None, :]).min(axis=1) < 1e-6
+    assert result.bound < 0
+    assert lam[~computed].real.max() <= result.bound
+
+
+def test_index2_pencil_on_ker_J():
+    E, A, J, _, _ = mac_stokes(8)
+    stable = SaddlePointPencil(E, A, J)
+    result = stability(stable, near=(0.0,))
+    # dense oracle: the eigenvalues on ker J
+    N = sla.null_space(J.toarray())
+    dense = sla.eigvals(N.T @ A.toarray() @ N, N.T @ E.toarray() @ N)
+    assert result.stable
+    assert result.rightmost == pytest.approx(dense.real.max(), rel=1e-8)
+    shifted = SaddlePointPencil(E, A + 2 * dense.real.max() * -E, J)  # rightmost at -max
+    assert not stability(shifted).stable
+
+
+def test_hinf_norm_refuses_unstable_systems(wake):
+    with pytest.raises(UnstableSystemError, match="not stable"):
+        hinf_norm(DescriptorSystem(wake.pencil(), wake.B, wake.C))
+    dense = normal_system(planted=(50.0,))
+    rng = np.random.default_rng(0)
+    system = DescriptorSystem(
+        SparsePencil(None, sp.csr_matrix(dense)),
+        rng.standard_normal((200, 2)),
+        rng.standard_normal((3, 200)),
+    )
+    with pytest.raises(UnstableSystemError, match=r"eigenvalue 50"):
+        hinf_norm(system)
+
+
+def test_lradi_refuses_an_unstable_pencil(wake):
+    with pytest.raises(UnstableSystemError, match=r"Lyapunov"):
+        lradi(wake.pencil(), wake.B)
+
+
+def test_closed_loop_with_an_unstable_controller_state():
+    dense = normal_system()
+    plant = SparsePencil(None, sp.csr_matrix(dense))
+    rng = np.random.default_rng(2)
+    B, C = rng.standard_normal((200, 2)), rng.standard_normal((3, 200))
+    # a controller with a state at +40 that neither sees the plant nor drives it
+    K = Controller(
+        np.diag([-1.0, 40.0]), np.vstack([0.1 * np.ones(3), np.zeros(3)]), np.zeros((2, 2))
+    )
+    local = closed_loop_eigenvalues(plant, B, C, K, k=4).eigenvalues
+    assert local.real.max() < 0  # what a local search near 0 reports
+    result = closed_loop_stability(plant, B, C, K)
+    assert not result.stable and result.unstable == pytest.approx([40.0])
+
+
+def test_result_is_kept_on_the_pencil(wake):
+    pencil = wake.pencil()
+    first = stability(pencil)
+    before = pencil.factorizations
+    assert stability(pencil) is first and pencil.factorizations == before
+    assert stability(pencil, sigma=50.0) is not first
+
+
+@pytest.mark.parametrize("bad", [0.0, -1.0, np.nan, np.inf, 1j])
+def test_bad_sigma(bad):
+    with pytest.raises(ValueError, match="sigma"):
+        stability(SparsePencil(None, sp.identity(10, format="csr") * -1.0), sigma=bad)
