@@ -13,7 +13,7 @@ from .results import (
     UnstableSystemError,
 )
 from .shifts import hamiltonian_shift, penzl_shifts, projection_shifts, ritz_values
-from .stability import StabilityResult, require_stable, stability
+from .stability import StabilityResult, require_stable
 
 __all__ = [
     "Pencil",
@@ -32,7 +32,6 @@ __all__ = [
     "ConvergenceError",
     "ConvergenceWarning",
     "UnstableSystemError",
-    "stability",
     "require_stable",
     "StabilityResult",
     "projection_shifts",
