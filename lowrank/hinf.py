@@ -627,8 +627,7 @@ def _hinf_norm(  # noqa: D103 (documented in hinf_norm)
     if check_stability:
         options = check_stability if isinstance(check_stability, dict) else {}
         stability = tuple(
-            factorize_delta(require_stable, p, "the system's pencil", **options)
-            for p in pencils
+            factorize_delta(require_stable, p, "the system's pencil", **options) for p in pencils
         )
     # Seeds: the eigenvalues near the origin, lightly damped ones first.
     lam = np.zeros(0, dtype=complex)

@@ -154,7 +154,7 @@ def bernoulli_feedback(pencil, B, C, *, beta=1.0, trans=False, k=6, shifts=(0.0,
         If ``k`` eigenvalues per shift were all unstable (some may be missing: raise
         ``k``), or an unstable mode is not controllable (observable) through ``G``.
     """
-    _, G, beta = riccati_factors(pencil, B, C, beta, trans)
+    _, G, beta, _ = riccati_factors(pencil, B, C, beta, trans)
     found = rightmost_eigenvalues(pencil, k=k, shifts=shifts, trans=trans)
     unstable = found.eigenvalues.real > 0
     if unstable.all():
@@ -275,7 +275,7 @@ def newton_adi(
         Carrying the partial result, unless ``warn``.
     """
     start = time.perf_counter()
-    F, G, beta = riccati_factors(pencil, B, C, beta, trans)
+    F, G, beta, equation = riccati_factors(pencil, B, C, beta, trans)
     tol = check_tolerance(tol, "tol")
     init_tol = check_tolerance(init_tol, "init_tol")
     forcing = check_tolerance(forcing, "forcing")
@@ -425,6 +425,7 @@ def newton_adi(
         step_sizes=tuple(steps),
         restarts=restarts,
         timings=timings,
+        fingerprint=equation,
     )
     if not result.converged:
         reason = (

@@ -21,6 +21,8 @@ The keyword ``backend`` of the sparse pencils chooses how shifted systems are so
 
 from __future__ import annotations
 
+import hashlib
+from functools import cached_property
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -29,7 +31,7 @@ import scipy.sparse as sp
 
 from .linsolve import ConvergenceError, shifted_solver
 
-__all__ = ["Pencil", "SparsePencil", "SaddlePointPencil", "LowRankUpdate"]
+__all__ = ["Pencil", "SparsePencil", "SaddlePointPencil", "LowRankUpdate", "fingerprint"]
 
 
 @runtime_checkable
@@ -49,6 +51,55 @@ class Pencil(Protocol):
 
     def project(self, X, trans=False):
         """Return ``Pi^T X`` (``trans``: ``Pi X``)."""
+
+
+def digest(*parts):
+    """Return a sha256 hex digest of strings, numbers, dense arrays and sparse matrices."""
+    h = hashlib.sha256()
+    for part in parts:
+        if sp.issparse(part):
+            part = sp.csr_matrix(part)
+            part.sum_duplicates()
+            h.update(repr(part.shape).encode())
+            h.update(np.ascontiguousarray(part.indptr, dtype=np.int64).tobytes())
+            h.update(np.ascontiguousarray(part.indices, dtype=np.int64).tobytes())
+            h.update(np.ascontiguousarray(part.data).tobytes())
+        elif isinstance(part, np.ndarray):
+            h.update(f"{part.dtype.str}{part.shape}".encode())
+            h.update(np.ascontiguousarray(part).tobytes())
+        else:
+            h.update(repr(part).encode())
+        h.update(b"|")
+    return h.hexdigest()
+
+
+def fingerprint(pencil):
+    """Return a digest identifying the pencil's matrices.
+
+    The pencils of this module hash their matrices (`SparsePencil.fingerprint` etc.);
+    any other pencil is identified by its products with a fixed random block, which
+    only the protocol's operations compute.  Solver results carry the digest of what
+    they solved (with ``B``, ``C``, ``beta``, ``trans``), so that a result is never
+    continued or used with another system.
+
+    Returns
+    -------
+    str
+    """
+    known = getattr(pencil, "fingerprint", None)
+    if isinstance(known, str):
+        return known
+    probe = np.random.default_rng(1234).standard_normal((pencil.n, 2))
+    return digest(
+        type(pencil).__name__,
+        pencil.n,
+        *(
+            np.asarray(op(probe, trans))
+            for op in (pencil.apply_A, pencil.apply_E)
+            for trans in (False, True)
+        ),
+        np.asarray(pencil.project(probe)),
+    )
 
 
 def _check_matrix(name, M, shape):
@@ -94,6 +145,11 @@ class _MatrixPencil:
     def factorizations(self):
         """Number of sparse factorizations computed so far."""
         return self._solver.factorizations
+
+    @cached_property
+    def fingerprint(self):
+        """sha256 digest of the pencil's kind and matrices (see `fingerprint`)."""
+        return digest(type(self).__name__, self.A, self.E, getattr(self, "J", None))
 
     def apply_A(self, X, trans=False):
         """Return ``A X`` or ``A^T X``."""
@@ -247,6 +303,11 @@ class LowRankUpdate:
     def factorizations(self):
         """Number of sparse factorizations of the parent so far."""
         return self.parent.factorizations
+
+    @cached_property
+    def fingerprint(self):
+        """sha256 digest of the parent's fingerprint and ``U, V``."""
+        return digest(type(self).__name__, fingerprint(self.parent), self.U, self.V)
 
     def apply_A(self, X, trans=False):
         """Return ``(A - U V^T) X`` or its transpose applied to X."""

@@ -35,23 +35,47 @@ import numpy as np
 import scipy.linalg as sla
 
 from ._checks import check_beta, check_count, check_factor, check_tolerance
+from .pencils import digest, fingerprint
 from .residuals import gram_norm
 from .results import RiccatiResult, not_converged
 from .shifts import check_shifts, gap_shift, hamiltonian_shift, projection_shifts, solve_nearby
 
-__all__ = ["radi", "check_beta"]
+__all__ = ["radi", "check_beta", "riccati_fingerprint"]
 
 logger = logging.getLogger(__name__)
 
 
 def riccati_factors(pencil, B, C, beta, trans):
-    """Return the checked, unprojected ``F`` and scaled ``G`` of the common form."""
+    """Return the checked, unprojected ``F``, scaled ``G``, ``beta`` and the fingerprint.
+
+    The fingerprint identifies the equation: the pencil's (`lowrank.pencils.fingerprint`),
+    ``B``, ``C``, ``beta`` and ``trans``.
+    """
     n = pencil.n
     B = check_factor(B, (n, "m"), "B")
     Ct = check_factor(C, ("p", n), "C").T
     beta = check_beta(beta)
     F, G = (Ct, B) if trans else (B, Ct)
-    return F, np.sqrt(beta) * G, beta
+    equation = digest("riccati", fingerprint(pencil), B, Ct, beta, bool(trans))
+    return F, np.sqrt(beta) * G, beta, equation
+
+
+def riccati_fingerprint(pencil, B, C, *, beta, trans):
+    """Return the fingerprint a `RiccatiResult` of this equation carries.
+
+    Parameters
+    ----------
+    pencil : Pencil
+    B : (n, m) ndarray
+    C : (p, n) ndarray
+    beta : float
+    trans : bool
+
+    Returns
+    -------
+    str
+    """
+    return riccati_factors(pencil, B, C, beta, trans)[3]
 
 
 def _sym_inv_sqrt_solve(Y, X):
@@ -163,7 +187,7 @@ def radi(
     arithmetic of BBKS 2018, Sec. 4.3, written through that identity).
     """
     start = time.perf_counter()
-    F, G, beta = riccati_factors(pencil, B, C, beta, trans)
+    F, G, beta, equation = riccati_factors(pencil, B, C, beta, trans)
     tol = check_tolerance(tol, "tol")
     maxiter = check_count(maxiter, "maxiter")
     subspace_blocks = check_count(subspace_blocks, "subspace_blocks")
@@ -178,7 +202,7 @@ def radi(
     head, blocks, used, history = [], [], [], []  # head: the factor of ``resume``
     step = 0
     if resume is not None:
-        _check_resume(resume, n, R.shape[1], g, beta, trans)
+        _check_resume(resume, equation)
         R, K, step = resume.W, resume.K * np.sqrt(beta), resume.iterations
         head, used, history = [resume.Z], list(resume.shifts), list(resume.residuals)
         factorizations0 -= resume.factorizations
@@ -262,6 +286,7 @@ def radi(
         converged=res <= target,
         W=R,
         timings={"solve": solve_seconds, "shifts": shift_seconds},
+        fingerprint=equation,
     )
     if not result.converged:
         return not_converged(
@@ -273,21 +298,16 @@ def radi(
     return result
 
 
-def _check_resume(resume, n, f, g, beta, trans):
+def _check_resume(resume, equation):
     """Raise ValueError unless ``resume`` is a RADI result of the same equation."""
     if getattr(resume, "method", None) != "radi" or resume.W is None:
         raise ValueError("resume must be a RiccatiResult of radi (with its residual factor W)")
-    same = (
-        resume.trans == trans
-        and np.isclose(resume.beta, beta, rtol=1e-14)
-        and resume.W.shape == (n, f)
-        and resume.K.shape == (n, g)
-    )
-    if not same:
+    if resume.fingerprint != equation:
         raise ValueError(
-            f"resume solves another equation (trans={resume.trans}, beta={resume.beta}, W "
-            f"{resume.W.shape}, K {resume.K.shape}); expected trans={trans}, beta={beta}, W "
-            f"({n}, {f}), K ({n}, {g})"
+            "resume solves another equation: its fingerprint (pencil, B, C, beta, trans) "
+            f"{resume.fingerprint[:12] or 'is missing'} differs from this one's "
+            f"{equation[:12]} (trans={resume.trans}, beta={resume.beta:.15g} there); "
+            "continue a result only with the pencil and matrices it was solved for"
         )
 
 

@@ -97,6 +97,10 @@ class RiccatiResult:
         RADI start, continued to a tighter tolerance (the per-step records above are of
         the last start).
     timings : dict
+    fingerprint : str
+        Digest of the equation solved (`lowrank.radi.riccati_fingerprint`: the pencil,
+        ``B``, ``C``, ``beta``, ``trans``), checked before the result is continued or
+        used by a controller.
     """
 
     Z: np.ndarray
@@ -115,6 +119,7 @@ class RiccatiResult:
     step_sizes: tuple = ()
     restarts: int = 0
     timings: dict = field(default_factory=dict)
+    fingerprint: str = ""
 
     @property
     def rel_residual(self):

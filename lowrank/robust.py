@@ -37,7 +37,7 @@ from ._checks import check_count, check_tolerance
 from .eigs import rightmost_eigenvalues
 from .hinf import hinf_norm
 from .pencils import LowRankUpdate, SaddlePointPencil, SparsePencil
-from .radi import radi
+from .radi import radi, riccati_fingerprint
 from .stability import require_stable, stability
 from .transfer import DescriptorSystem
 
@@ -56,6 +56,7 @@ __all__ = [
     "closed_loop_pencil",
     "closed_loop_eigenvalues",
     "closed_loop_stability",
+    "check_pair",
     "robustness_margin",
 ]
 
@@ -250,8 +251,10 @@ def riccati_pair(
     beta = _beta(gamma)
     tol = check_tolerance(tol, "tol")
     filter_tol = check_tolerance(tol / 100 if filter_tol is None else filter_tol, "filter_tol")
-    if resume is not None and resume.gamma != gamma:
-        raise ValueError(f"resume is the pair for gamma = {resume.gamma}, not {gamma}")
+    if resume is not None:
+        if resume.gamma != gamma:
+            raise ValueError(f"resume is the pair for gamma = {resume.gamma}, not {gamma}")
+        check_pair(pencil, B, C, resume)
 
     def solve(trans, tol, previous):
         if previous is not None and previous.rel_residual <= tol:
@@ -507,7 +510,24 @@ def _balanced_plant(pencil, B, C, pair, order, threshold):
     return Tl.T @ pencil.apply_A(Tr), Tl.T @ B, C @ Tr, S[:k]
 
 
-def _check_central(pair):
+def check_pair(pencil, B, C, pair):
+    """Raise ValueError unless both equations of ``pair`` are those of this plant.
+
+    Each `RiccatiResult` carries the fingerprint of the equation it solved
+    (`lowrank.radi.riccati_fingerprint`); a pair of another pencil, ``B``, ``C`` or
+    gamma of the same shapes would give a controller or a margin of another plant.
+    """
+    for result, trans, name in ((pair.control, True, "control"), (pair.filter, False, "filter")):
+        if result.fingerprint != riccati_fingerprint(pencil, B, C, beta=pair.beta, trans=trans):
+            raise ValueError(
+                f"the pair's {name} solution (gamma = {pair.gamma:.6g}) was solved for "
+                "another plant: its fingerprint does not match this pencil, B, C and "
+                "beta; solve the pair for this plant (riccati_pair)"
+            )
+
+
+def _check_central(pencil, B, C, pair):
+    check_pair(pencil, B, C, pair)
     if np.isinf(pair.gamma):
         raise ValueError("the central controller needs an H-inf pair (finite gamma)")
     if pair.rho >= pair.gamma**2:
@@ -548,7 +568,7 @@ def central_controller(pencil, B, C, pair, *, order=None, threshold=1e-10):
     -------
     Controller
     """
-    _check_central(pair)
+    _check_central(pencil, B, C, pair)
     A_r, B_r, C_r, S = _balanced_plant(pencil, B, C, pair, order, threshold)
     Z = 1.0 / (1.0 - S**2 / pair.gamma**2)
     C_K = -(B_r.T * (S * Z))
@@ -575,7 +595,7 @@ def full_order_central_controller(pencil, B, C, pair):
     -------
     FullOrderController
     """
-    _check_central(pair)
+    _check_central(pencil, B, C, pair)
     gamma2 = pair.gamma**2
     Zc, Zo = pair.Zc, pair.Zo
     L = pencil.apply_E(Zo @ (Zo.T @ C.T))
@@ -605,6 +625,7 @@ def mcfarlane_glover_controller(pencil, B, C, lqg, gamma, *, order=None, thresho
     """
     if not np.isinf(lqg.gamma):
         raise ValueError("the McFarlane-Glover controller needs the LQG pair (gamma = inf)")
+    check_pair(pencil, B, C, lqg)
     if not gamma**2 > 1.0 + lqg.rho:
         raise ValueError(
             f"gamma = {gamma:.6g} is not above the McFarlane-Glover optimum "
@@ -666,7 +687,13 @@ def coprime_perturbation(pencil, exact_pencil, B, C, pair, *, check_stability=Tr
     -------
     SystemSum
         ``coprime_factors(exact_pencil, ...) - coprime_factors(pencil, ...)``.
+
+    Raises
+    ------
+    ValueError
+        If ``pair`` was not solved for the nominal plant ``(pencil, B, C)``.
     """
+    check_pair(pencil, B, C, pair)
     nominal = coprime_factors(pencil, B, C, pair, check_stability=check_stability)
     exact = coprime_factors(exact_pencil, B, C, pair, check_stability=check_stability)
     return exact - nominal
@@ -789,7 +816,13 @@ def robustness_margin(pencil, B, C, controller, pair, **options):
     -------
     margin : float
     result : HinfResult
+
+    Raises
+    ------
+    ValueError
+        If ``pair`` was not solved for ``(pencil, B, C)``.
     """
+    check_pair(pencil, B, C, pair)
     n, k = pencil.n, controller.order
     m, p = B.shape[1], C.shape[0]
     loop = closed_loop_pencil(pencil, B, C, controller)

@@ -214,3 +214,15 @@ def test_transposed_or_flattened_factors_are_refused_one_dimensional_ones_taken(
         radi(pencil, B + 0j, C)
     one = radi(pencil, B[:, 0], C[0], trans=True)
     assert np.array_equal(one.Z, radi(pencil, B[:, :1], C[:1], trans=True).Z)
+
+
+def test_resume_of_another_pencil_or_matrices_is_refused():
+    pencil, A, E, Theta, B, C, J = saddle_problem(150, 30, m=2, p=3, unstable=2.6)
+    loose = radi(pencil, B, C, trans=True, tol=1e-4)
+    other = SaddlePointPencil(pencil.E, pencil.A + 0.1 * pencil.E, pencil.J)  # another A
+    for args in ((other, B, C), (pencil, 2 * B, C), (pencil, B, C[::-1])):
+        with pytest.raises(ValueError, match="another equation"):
+            radi(*args, trans=True, tol=1e-10, resume=loose)
+    # the pencil rebuilt from the same matrices is the same equation
+    same = SaddlePointPencil(pencil.E.copy(), pencil.A.copy(), pencil.J.copy())
+    assert radi(same, B, C, trans=True, tol=1e-10, resume=loose).converged

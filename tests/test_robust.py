@@ -292,3 +292,29 @@ def test_optimal_gamma_refuses_a_first_factor_that_is_not_finite_and_positive(pl
     _, B, C, pencil = plant
     with pytest.raises(ValueError, match="first must be a positive finite number"):
         optimal_gamma(pencil, B, C, first=first)
+
+
+def test_a_pair_of_another_plant_is_refused(plant, gamma_result):
+    A, B, C, pencil = plant
+    gamma = 1.2 * gamma_result.gamma
+    other = SparsePencil(None, sp.csr_matrix(A + 0.3 * np.eye(len(A))))  # same shapes
+    foreign = riccati_pair(other, B, C, gamma=gamma)
+    for build in (central_controller, full_order_central_controller):
+        with pytest.raises(ValueError, match="another plant"):
+            build(pencil, B, C, foreign)
+    with pytest.raises(ValueError, match="another plant"):
+        central_controller(pencil, 2 * B, C, riccati_pair(pencil, B, C, gamma=gamma))
+    with pytest.raises(ValueError, match="another plant"):
+        coprime_perturbation(pencil, other, B, C, foreign)
+    # the plant's own pair passes, and so does a copy of its pencil
+    twin = SparsePencil(None, sp.csr_matrix(A))
+    assert central_controller(twin, B, C, riccati_pair(pencil, B, C, gamma=gamma)).order > 0
+
+
+def test_optimal_gamma_refuses_a_memo_of_another_plant(plant):
+    A, B, C, pencil = plant
+    other = SparsePencil(None, sp.csr_matrix(A + 0.3 * np.eye(len(A))))
+    memo = {}
+    optimal_gamma(other, B, C, rtol=1e-3, pairs=memo)
+    with pytest.raises(ValueError, match="another plant"):
+        optimal_gamma(pencil, B, C, rtol=1e-3, pairs=memo)
