@@ -113,11 +113,16 @@ def _record(case, n, G, result, sweep_result, **extra):
         "sweep_factorizations": sweep_result.factorizations if sweep_result else None,
         "sweep_seconds": sweep_result.seconds if sweep_result else None,
         "relative_difference": rel,
+        # the global stability test of each pencil, included in the totals above
+        "stability_seconds": sum(t.seconds for t in result.stability),
+        "stability_factorizations": sum(t.factorizations for t in result.stability),
+        "stability_solves": sum(t.solves for t in result.stability),
         **extra,
     }
     print(
         f"[{case}] n={n}: ||G|| = {result.norm:.10g} at w = {result.peak_frequency:.8g}, "
-        f"{result.factorizations} factorizations, {result.seconds:.1f} s"
+        f"{result.factorizations} factorizations, {result.seconds:.1f} s (stability test "
+        f"{out['stability_factorizations']} factorizations, {out['stability_seconds']:.1f} s)"
         + (
             f"; sweep {sweep_result.norm:.10g} ({sweep_result.factorizations} factorizations,"
             f" {sweep_result.seconds:.1f} s), relative difference {rel:.2e}"

@@ -10,8 +10,10 @@ model) and about the Newton steady state v_inf (the exact one).  Per l:
   with the same Y; ``guaranteed`` when it is below ``gamma_inv``;
 - verification beyond the paper: the central controller K_l (at ``gamma_factor *
   gamma_MG``, which is also the gamma search's first pair; reduced by balanced
-  truncation) in closed loop with the exact linearization (``closed_loop_stable``, its
-  rightmost eigenvalue) and the actual margin ``1 / ||[K; I] (I - G K)^{-1}
+  truncation) in closed loop with the exact linearization (``closed_loop_stable`` from
+  the global stability test `lowrank.stability.stability`, ``closed_loop_rightmost`` the
+  rightmost eigenvalue near 0 and the shedding mode, ``closed_loop_bound`` the bound on
+  the real parts of all others) and the actual margin ``1 / ||[K; I] (I - G K)^{-1}
   M^{-1}||_Hinf`` on the inexact model (``actual_margin``, to compare with
   ``controller_gamma_inv``).
 
@@ -43,7 +45,7 @@ from lowrank.results import RiccatiResult
 from lowrank.robust import (
     RiccatiPair,
     central_controller,
-    closed_loop_eigenvalues,
+    closed_loop_stability,
     coprime_perturbation,
     optimal_gamma,
     riccati_pair,
@@ -77,8 +79,9 @@ OPTIONS = {"riccati_tol": 1e-10, "gamma_rtol": 1e-4, "hinf_rtol": 1e-6, "gamma_f
 #: Rows computed by older code are recomputed (2: central controller with B_K = beta Y C^T;
 #: 3: filter equations to riccati_tol / 100, which older pairs are continued to;
 #: 4: controller at gamma_factor * gamma_MG instead of gamma_factor * gamma_l;
-#: 5: the controller's pair solved afresh, not continued from the gamma search's).
-_ROW_VERSION = 5
+#: 5: the controller's pair solved afresh, not continued from the gamma search's;
+#: 6: closed_loop_stable from the global stability test).
+_ROW_VERSION = 6
 
 
 def _row_path(model, l, options):
@@ -188,7 +191,7 @@ def table1_row(
     pair = riccati_pair(pencil, B, C, gamma=gamma_K, tol=riccati_tol, maxiter=riccati_maxiter)
     pairs[gamma_K] = pair  # replaces the search's pair at gamma_K
     K = central_controller(pencil, B, C, pair)
-    loop = closed_loop_eigenvalues(exact_pencil, B, C, K, k=4, shifts=(0.0, 0.5 + 11j))
+    loop = closed_loop_stability(exact_pencil, B, C, K, near=(0.0, 0.5 + 11j))
     stage("controller", t)
 
     t = time.perf_counter()
@@ -197,7 +200,7 @@ def table1_row(
 
     # Keep the pairs the row rests on (2-3 GB of search pairs per row at level 2 otherwise).
     pairs.retain({np.inf, gamma.gamma, gamma_K})
-    top = loop.eigenvalues[0]
+    top = loop.rightmost
     return {
         "l": l,
         "rel_err": float(states.rel_err[l]),
@@ -208,8 +211,9 @@ def table1_row(
         "guaranteed": bool(delta.norm < 1.0 / gamma.gamma),
         "controller_gamma_inv": 1.0 / pair.gamma,
         "controller_order": K.order,
-        "closed_loop_stable": bool(top.real < 0),
+        "closed_loop_stable": bool(loop.stable),
         "closed_loop_rightmost": [float(top.real), float(top.imag)],
+        "closed_loop_bound": float(loop.bound),
         "actual_margin": float(margin),
         "riccati_ranks": [int(gamma.pair.Zc.shape[1]), int(gamma.pair.Zo.shape[1])],
         "factorizations": {"delta": delta.factorizations, "margin": margin_result.factorizations},

@@ -57,6 +57,7 @@ from __future__ import annotations
 import logging
 import numbers
 import time
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -64,6 +65,7 @@ import scipy.sparse.linalg as spla
 
 from ._checks import check_count, check_tolerance
 from .eigs import rightmost_eigenvalues
+from .pencils import fingerprint
 from .results import UnstableSystemError
 
 __all__ = ["StabilityResult", "require_stable", "stability"]
@@ -73,6 +75,8 @@ logger = logging.getLogger(__name__)
 #: Eigenvalues with ``Re lambda >= -_ON_AXIS |lambda|`` count as on the axis (rounding
 #: leaves an imaginary eigenvalue's real part at about eps |lambda|, of either sign).
 _ON_AXIS = 1e-10
+
+_TESTED = OrderedDict()  # (fingerprint, options) -> StabilityResult
 
 
 @dataclass(frozen=True)
@@ -220,9 +224,11 @@ def stability(
 
     Notes
     -----
-    Pencils do not change after construction, so the result is kept on the pencil
-    (per set of options) and a second test of the same pencil costs nothing: the
-    coprime factors are tested when they are built and again by `hinf_norm`.
+    The results of the last 64 tests are kept, keyed by the pencil's fingerprint
+    (`lowrank.pencils.fingerprint`) and the options, so a second test of the same
+    matrices costs nothing: the coprime factors are tested when they are built and
+    again by `hinf_norm`, a closed loop by `central_controller` and again by
+    `robustness_margin`.
     """
     sigmas = tuple(np.atleast_1d(sigma).tolist())
     if not sigmas or not all(
@@ -238,10 +244,14 @@ def stability(
     if not all(np.isfinite(z) for z in near):
         raise ValueError(f"near must hold finite points, got {near}")
     options = (sigmas, near, k, ncv, tol, check_count(maxiter, "maxiter"), seed)
-    memo = getattr(pencil, "__dict__", {}).setdefault("_stability_results", {})
-    if options not in memo:
-        memo[options] = _stability(pencil, *options)
-    return memo[options]
+    key = (fingerprint(pencil), options)
+    if key in _TESTED:
+        _TESTED.move_to_end(key)
+    else:
+        _TESTED[key] = _stability(pencil, *options)
+        if len(_TESTED) > 64:
+            _TESTED.popitem(last=False)
+    return _TESTED[key]
 
 
 def _dominant(pencil, sigmas, k, ncv, tol, maxiter, seed, counter):

@@ -114,11 +114,11 @@ def test_closed_loop_with_an_unstable_controller_state():
     assert not result.stable and result.unstable == pytest.approx([40.0])
 
 
-def test_result_is_kept_on_the_pencil(wake):
+def test_result_is_kept_for_the_same_matrices(wake):
     pencil = wake.pencil()
     first = stability(pencil)
-    before = pencil.factorizations
-    assert stability(pencil) is first and pencil.factorizations == before
+    twin = wake.pencil()
+    assert stability(twin) is first and twin.factorizations == 0
     assert stability(pencil, sigma=50.0) is not first
 
 
