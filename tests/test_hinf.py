@@ -207,9 +207,12 @@ def test_response_and_difference_evaluation():
 def test_executor_gives_the_serial_result():
     rng = np.random.default_rng(8)
     A, B, C, D, E = oscillators(rng, 60, 2, 2)
-    serial = hinf_norm(sparse_system(A, B, C, D, E), rtol=1e-8)
+    # without the stability test, whose result the second call would find kept
+    serial = hinf_norm(sparse_system(A, B, C, D, E), rtol=1e-8, check_stability=False)
     with ProcessPoolExecutor(2) as executor:
-        parallel = hinf_norm(sparse_system(A, B, C, D, E), rtol=1e-8, executor=executor)
+        parallel = hinf_norm(
+            sparse_system(A, B, C, D, E), rtol=1e-8, executor=executor, check_stability=False
+        )
     assert parallel.norm == serial.norm
     assert parallel.peak_frequency == serial.peak_frequency
     np.testing.assert_array_equal(parallel.frequencies, serial.frequencies)
