@@ -560,16 +560,75 @@ def central_controller(pencil, B, C, pair, *, order=None, threshold=1e-10):
     pair : RiccatiPair
         A normalized H-inf pair with ``rho(X Y) < gamma^2``.
     order : int, optional
-        Controller order (default: all characteristic values above the threshold).
+        Controller order (default: the largest order, up to all characteristic values
+        above the threshold, whose reduced loop is stable; see Notes).
     threshold : float, optional
         Characteristic values below ``threshold * sigma_1`` are numerically zero.
 
     Returns
     -------
     Controller
+
+    Raises
+    ------
+    ValueError
+        If the reduced loop of the requested ``order`` is unstable.
+
+    Notes
+    -----
+    The formula rests on ``S_k`` being the stabilizing solution of both reduced Riccati
+    equations, which in exact arithmetic it is, so the reduced loop (the plant
+    ``A_r, B_r, C_r`` with this controller) is stable: in observer form its eigenvalues
+    are those of ``A_r + B_r C_K`` and of ``A_r - B_K C_r``.  Along the smallest
+    characteristic values that fails in floating point: the balanced reduced residual
+    is ``Tr^T R Tr`` for the residual ``R`` of the control equation, and ``Tr`` scales
+    the factors by ``S_k^{-1/2}``, so errors of ``X`` and ``Y`` far below their relative
+    residuals (here the Robin slits' stiff directions) become O(1) in ``A_r``, which then
+    has eigenvalues the plant does not have, uncontrollable by ``B_r`` and unobservable by
+    ``C_r`` and so kept by the controller.  On the cylinder wake (level 2, l = 6, gamma =
+    1.05 gamma_MG, control residual 2.3e-11, filter 8.8e-13, 86 characteristic values
+    above 1e-10 sigma_1) orders 83-89 gave ``A_r`` and the controller unstable
+    eigenvalues (36.7 +- 99.3i at order 86, and the closed loop with the plant those and
+    +0.55), while the full-order controller of the same
+    pair stabilized the plant with the same closed-loop eigenvalues as that of a fresh
+    pair.  Hence the default order is the largest one whose reduced loop is stable.
     """
     _check_central(pencil, B, C, pair)
     A_r, B_r, C_r, S = _balanced_plant(pencil, B, C, pair, order, threshold)
+    unstable = []  # rightmost eigenvalues of the reduced loops rejected
+    for k in range(len(S), 0, -1):
+        controller = _reduced_central(A_r[:k, :k], B_r[:k], C_r[:, :k], S[:k], pair)
+        # observer form: the reduced loop's eigenvalues are those of the two Riccati loops
+        loops = (A_r[:k, :k] + B_r[:k] @ controller.C, A_r[:k, :k] - controller.B @ C_r[:, :k])
+        lam = np.concatenate([sla.eigvals(M) for M in loops])
+        rightmost = lam[np.argmax(lam.real)]
+        if rightmost.real < 0:
+            if unstable:
+                logger.info(
+                    "central controller: order %d instead of %d (reduced loop eigenvalue "
+                    "%.4g%+.4gj at order %d)",
+                    k,
+                    len(S),
+                    unstable[0].real,
+                    unstable[0].imag,
+                    len(S),
+                )
+            return controller
+        if order is not None:
+            raise ValueError(
+                f"the reduced loop of order {k} is unstable (eigenvalue {rightmost:.4g}): "
+                "the pair's factors are not accurate along its smallest characteristic "
+                "values; pass a lower order, or order=None for the largest stable one"
+            )
+        unstable.append(rightmost)
+    raise np.linalg.LinAlgError(
+        "no order of the balanced central controller has a stable reduced loop (order 1: "
+        f"eigenvalue {unstable[-1]:.4g}); the pair does not solve its Riccati equations"
+    )
+
+
+def _reduced_central(A_r, B_r, C_r, S, pair):
+    """The central controller on the balanced reduced plant (``X_r = Y_r = diag(S)``)."""
     Z = 1.0 / (1.0 - S**2 / pair.gamma**2)
     C_K = -(B_r.T * (S * Z))
     A_K = A_r - pair.beta * S[:, None] * (C_r.T @ C_r) + B_r @ C_K

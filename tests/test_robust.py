@@ -1,5 +1,7 @@
 """Robust control against dense computations (scipy CARE, dense H-inf norms)."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 import scipy.linalg as sla
@@ -8,6 +10,7 @@ from scipy.optimize import brentq
 
 from lowrank.hinf import dense_hinf_norm
 from lowrank.pencils import SparsePencil
+from lowrank.residuals import riccati_residual
 from lowrank.robust import (
     Controller,
     central_controller,
@@ -318,3 +321,39 @@ def test_optimal_gamma_refuses_a_memo_of_another_plant(plant):
     optimal_gamma(other, B, C, rtol=1e-3, pairs=memo)
     with pytest.raises(ValueError, match="another plant"):
         optimal_gamma(pencil, B, C, rtol=1e-3, pairs=memo)
+
+
+def test_central_controller_drops_directions_its_pair_does_not_resolve():
+    # A plant with a stable, non-normal block that B and C do not reach (X and Y vanish
+    # there), and a pair whose factors err by 3e-5 along it: X and Y by 9e-10, relative
+    # residuals ~1e-8, one spurious characteristic value 3.5e-10 sigma_1.  Balanced
+    # truncation at the default threshold keeps it, and the reduced plant gets the
+    # eigenvalue +99 there (the off-diagonal 100 seen through S_k^{-1/2} factors), which
+    # the controller can neither move nor see; the cylinder wake's Robin slits did the same
+    # at level 2 (l = 6, orders 83-89).
+    A0, B0, C0 = unstable_plant()
+    n0 = A0.shape[0]
+    A = sla.block_diag(A0, [[-1.0, 100.0], [0.0, -1.0]])
+    B = np.vstack([B0, np.zeros((2, B0.shape[1]))])
+    C = np.hstack([C0, np.zeros((C0.shape[0], 2))])
+    pencil = SparsePencil(None, sp.csr_matrix(A))
+    exact = riccati_pair(pencil, B, C, gamma=4.0, tol=1e-12)
+    error_c, error_o = np.zeros((n0 + 2, 1)), np.zeros((n0 + 2, 1))
+    error_c[n0], error_o[n0:] = 3e-5, 3e-5
+    pair = dataclasses.replace(
+        exact,
+        control=dataclasses.replace(exact.control, Z=np.hstack([exact.Zc, error_c])),
+        filter=dataclasses.replace(exact.filter, Z=np.hstack([exact.Zo, error_o])),
+    )
+    for Z, trans in ((pair.Zc, True), (pair.Zo, False)):
+        assert riccati_residual(pencil, Z, B, C, beta=pair.beta, trans=trans) < 1e-7
+    sigma = sla.svdvals(pair.Zc.T @ pair.Zo)
+    assert np.sum(sigma > 1e-10 * sigma[0]) == n0 + 1  # the spurious one is above it
+    full = full_order_central_controller(pencil, B, C, pair)
+    assert closed_loop_eigenvalues(pencil, B, C, full, k=3).eigenvalues[0].real < 0
+
+    K = central_controller(pencil, B, C, pair)
+    assert K.order == n0
+    assert np.linalg.eigvals(loop_matrix(A, B, C, K.A, K.B, K.C)).real.max() < 0
+    with pytest.raises(ValueError, match=f"reduced loop of order {n0 + 1} is unstable"):
+        central_controller(pencil, B, C, pair, order=n0 + 1)
