@@ -23,7 +23,6 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
-from threadpoolctl import threadpool_limits
 
 from .cache import load, save
 from .mesh import _MESH_VERSION, cache_dir
@@ -183,15 +182,14 @@ class _SaddleSolver:
         K = self.matrix(N)
         b = np.concatenate([f, -g])  # the bordered rows are -J v = -g
         n = self.shape[0]
-        with threadpool_limits(1):
-            if self.backend == "pardiso":
-                self._handle = _pardiso(K, self._handle)
-                x = _refine(K, self._handle.solve, b)
-                if x is not None:
-                    return x[:n], x[n:]
-                logger.warning("PARDISO refinement stalled; falling back to SuperLU")
-                self.backend, self._handle = "superlu", None
-            x = _superlu(K)(b)
+        if self.backend == "pardiso":
+            self._handle = _pardiso(K, self._handle)
+            x = _refine(K, self._handle.solve, b)
+            if x is not None:
+                return x[:n], x[n:]
+            logger.warning("PARDISO refinement stalled; falling back to SuperLU")
+            self.backend, self._handle = "superlu", None
+        x = _superlu(K)(b)
         return x[:n], x[n:]
 
 

@@ -129,7 +129,6 @@ import numpy as np
 import scipy.linalg as la
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
-from threadpoolctl import threadpool_limits
 
 from ._timekernels import ConvectionVector
 from .cache import CacheError, cache_dir, load, save
@@ -310,11 +309,10 @@ def perturbation(model, *, size=1e-5, seed=0):
     # stays on the diagonal (unscaled, the fill explodes: minutes at the paper's mesh).
     c = abs(model.E).max() / abs(model.J).max()
     K = sp.bmat([[model.E / c, -model.J.T], [-model.J, None]], format="csc")
-    with threadpool_limits(1):
-        lu = spla.splu(
-            K, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.01, options={"SymmetricMode": True}
-        )
-        delta = lu.solve(np.concatenate([model.E @ r / c, np.zeros(model.n_p)]))[: model.n_v]
+    lu = spla.splu(
+        K, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.01, options={"SymmetricMode": True}
+    )
+    delta = lu.solve(np.concatenate([model.E @ r / c, np.zeros(model.n_p)]))[: model.n_v]
     return delta * (size / model.norm(delta))
 
 
@@ -395,7 +393,7 @@ class _Solver:
     symmetric mode, pivot threshold 0.01).  ``"pardiso"``: MKL PARDISO, one symbolic
     analysis, numerical refactorizations afterwards.  Every solve is checked by its
     residual and refined once when it is above ``1e-12`` (PARDISO's pivot
-    perturbation), one BLAS thread throughout.
+    perturbation).
     """
 
     def __init__(self, backend):
@@ -410,22 +408,21 @@ class _Solver:
 
     def factor(self, K):
         self.K = K
-        with threadpool_limits(1):
-            if self.backend == "superlu":
-                self._lu = spla.splu(
-                    K.tocsc(),
-                    permc_spec="MMD_AT_PLUS_A",
-                    diag_pivot_thresh=0.01,
-                    options={"SymmetricMode": True},
+        if self.backend == "superlu":
+            self._lu = spla.splu(
+                K.tocsc(),
+                permc_spec="MMD_AT_PLUS_A",
+                diag_pivot_thresh=0.01,
+                options={"SymmetricMode": True},
+            )
+        else:
+            pm = _pardiso()
+            if self._pardiso is None:
+                self._pardiso = pm.PardisoSolver(
+                    K, pm.MTYPE_REAL_STRUCT_SYM, iparms={1: 2, 7: 0, 9: 13, 10: 0, 12: 0}
                 )
             else:
-                pm = _pardiso()
-                if self._pardiso is None:
-                    self._pardiso = pm.PardisoSolver(
-                        K, pm.MTYPE_REAL_STRUCT_SYM, iparms={1: 2, 7: 0, 9: 13, 10: 0, 12: 0}
-                    )
-                else:
-                    self._pardiso.refactor(K.data)
+                self._pardiso.refactor(K.data)
         self.factorizations += 1
 
     def _raw(self, b):
@@ -434,13 +431,12 @@ class _Solver:
         return self._pardiso.solve(np.ascontiguousarray(b))
 
     def solve(self, b):
-        with threadpool_limits(1):
-            x = self._raw(b)
-            if self.backend == "pardiso":
-                r = b - self.K @ x
-                scale = np.max(np.abs(b), axis=0) + 1e-300
-                if np.max(np.abs(r), axis=0).max() / scale.min() > 1e-12:
-                    x = x + self._raw(r)
+        x = self._raw(b)
+        if self.backend == "pardiso":
+            r = b - self.K @ x
+            scale = np.max(np.abs(b), axis=0) + 1e-300
+            if np.max(np.abs(r), axis=0).max() / scale.min() > 1e-12:
+                x = x + self._raw(r)
         return x
 
 
