@@ -46,6 +46,7 @@ from . import results
 __all__ = [
     "DEFAULT_BACKEND",
     "ConvergenceError",
+    "DirectSolver",
     "Krylov",
     "KrylovSolver",
     "Pardiso",
@@ -79,21 +80,36 @@ class _Pattern:
     :meth:`matrix` forms ``K(shift)`` on the data arrays (``data0 + shift data1``).
     """
 
-    def __init__(self, K0, K1):
+    def __init__(self, K0, K1, stored=False):
         N = K0.shape[0]
-        S = abs(K0) + abs(K0).T + sp.identity(N)  # abs: no cancellation in the pattern
-        if K1 is not None:
-            S = S + abs(K1) + abs(K1).T
+        S = sp.identity(N)
+        for K in (K0, K1) if K1 is not None else (K0,):
+            # abs: no cancellation in the pattern; stored: stored zeros stay in it
+            K = _ones(K) if stored else abs(K)
+            S = S + K + K.T
         S = sp.csr_matrix(S)
         S.sort_indices()
         self.N = N
         self.indptr = S.indptr
         self.indices = S.indices
-        rows = np.repeat(np.arange(N, dtype=np.int64), np.diff(self.indptr))
-        self._keys = rows * N + self.indices
-        self.transpose = np.searchsorted(self._keys, self.indices.astype(np.int64) * N + rows)
+        self._rows = np.repeat(np.arange(N, dtype=np.int64), np.diff(self.indptr))
+        self._keys = self._rows * N + self.indices
+        transposed = self.indices.astype(np.int64) * N + self._rows
+        self.transpose = np.searchsorted(self._keys, transposed)
+        self._orderings = {}
+        self._nested = None
+        self.assign(K0, K1)
+
+    def assign(self, K0, K1):
+        """Take the values of ``K0`` and ``K1`` (None if the family has no ``K1``).
+
+        Raises ``ValueError`` if an entry lies outside the pattern.  The elimination
+        orders are kept unless the zero diagonal entries moved.
+        """
+        zero = None if not self._orderings else self.zero_diagonal()
         self.data0 = self._scatter(K0)
         self.data1 = None if K1 is None else self._scatter(K1)
+        N, rows = self.N, self._rows
         # row and column sums of |K0| and |K1|, (2, 2, N): the norm bound, see norm()
         self._abs_sums = np.array(
             [
@@ -101,8 +117,8 @@ class _Pattern:
                 for d in (self.data0, self.data1 if K1 is not None else 0 * self.data0)
             ]
         )
-        self._orderings = {}
-        self._nested = None
+        if zero is not None and not np.array_equal(zero, self.zero_diagonal()):
+            self._orderings = {}
 
     def norm(self, shift):
         """Return the largest row or column sum of ``|K0| + |shift| |K1|``.
@@ -213,11 +229,31 @@ class _Pattern:
         return np.lexsort((position, delayed)).astype(np.int64)
 
     def _scatter(self, K):
+        """Return the data of K on the pattern; ValueError for an entry outside it."""
+        if K.shape != (self.N, self.N):
+            raise ValueError(f"matrix of shape {K.shape} on a pattern of size {self.N}")
+        dtype = np.result_type(K.dtype, float)
+        if (
+            K.format == "csr"
+            and K.has_sorted_indices
+            and np.array_equal(K.indptr, self.indptr)
+            and np.array_equal(K.indices, self.indices)
+        ):
+            return np.array(K.data, dtype=dtype)
         K = sp.coo_matrix(K)
-        data = np.zeros(len(self.indices), dtype=np.result_type(K.dtype, float))
-        np.add.at(
-            data, np.searchsorted(self._keys, K.row.astype(np.int64) * self.N + K.col), K.data
-        )
+        keys = K.row.astype(np.int64) * self.N + K.col
+        positions = np.minimum(np.searchsorted(self._keys, keys), len(self._keys) - 1)
+        missing = self._keys[positions] != keys
+        outside = missing & (K.data != 0)  # a stored zero outside the pattern adds nothing
+        if outside.any():
+            k = np.flatnonzero(outside)[0]
+            raise ValueError(
+                f"entry ({K.row[k]}, {K.col[k]}) lies outside the sparsity pattern the solver "
+                f"was built on ({outside.sum()} such entries): build a new solver for a new "
+                "pattern"
+            )
+        data = np.zeros(len(self.indices), dtype=dtype)
+        np.add.at(data, positions[~missing], K.data[~missing])
         return data
 
     def matrix(self, shift, trans=False):
@@ -226,6 +262,12 @@ class _Pattern:
         if trans:
             data = data[self.transpose]
         return sp.csr_matrix((data, self.indices, self.indptr), shape=(self.N, self.N))
+
+
+def _ones(K):
+    """Return K's stored entries, zeros included, as ones (CSR)."""
+    K = sp.csr_matrix(K)
+    return sp.csr_matrix((np.ones(K.nnz), K.indices, K.indptr), shape=K.shape)
 
 
 # --------------------------------------------------------------------------------------
@@ -449,6 +491,10 @@ class ShiftedSolver:
         Number of factorizations kept.
     cache_mb : float, optional
         Memory the kept factorizations may use; the newest is always kept.
+    stored_pattern : bool, optional
+        Build the pattern on the stored entries of ``K0`` and ``K1``, explicit zeros
+        included, instead of their nonzero values: :meth:`refactor` then takes matrices
+        that are nonzero there (a convection matrix that is zero at the first velocity).
 
     Attributes
     ----------
@@ -461,11 +507,15 @@ class ShiftedSolver:
         Iterative refinement steps taken so far (each costs one more solve).
     """
 
-    def __init__(self, K0, K1=None, *, backend=None, cache_size=8, cache_mb=4096):
+    def __init__(
+        self, K0, K1=None, *, backend=None, cache_size=8, cache_mb=4096, stored_pattern=False
+    ):
         self.backend = get_backend(backend)
         if not hasattr(self.backend, "factor"):
             raise ValueError(f"ShiftedSolver needs a direct backend, got {self.backend!r}")
-        self._pattern = _Pattern(sp.csr_matrix(K0), None if K1 is None else sp.csr_matrix(K1))
+        K1 = None if K1 is None else sp.csr_matrix(K1)
+        self._pattern = _Pattern(sp.csr_matrix(K0), K1, stored=stored_pattern)
+        self._recycled = []  # (stage, factorization) of the values before refactor()
         self.shape = K0.shape
         self.cache_size = cache_size
         self.cache_bytes = cache_mb * 2**20
@@ -494,6 +544,37 @@ class ShiftedSolver:
     def factor(self, shift, trans=False):
         """Factorize ``K(shift)`` now (as :meth:`solve` would), unless it is cached."""
         self._with_fallbacks(shift, lambda: self._entry(shift, trans))
+
+    def refactor(self, K0, K1=None):
+        """Take new values ``K0 + shift K1`` on the same pattern; factorize them anew.
+
+        The cached factorizations are dropped; a backend that recycles (PARDISO) refactors
+        them numerically on their symbolic analysis, so a sequence of matrices of one
+        pattern (Picard and Newton steps, time steps with a new Jacobian) costs one
+        analysis.  The elimination orders and the stage that worked are kept.
+
+        Parameters
+        ----------
+        K0 : (N, N) sparse matrix
+        K1 : (N, N) sparse matrix or None
+            As at construction (None exactly when it was None then).
+
+        Raises
+        ------
+        ValueError
+            If an entry lies outside the pattern (see ``stored_pattern``) or ``K1`` is
+            given where the family had none, or the reverse.
+        """
+        if (K1 is None) != (self._pattern.data1 is None):
+            raise ValueError(
+                "refactor needs K1 exactly when the solver was built with one "
+                f"({'without' if self._pattern.data1 is None else 'with'} K1 here)"
+            )
+        self._pattern.assign(sp.csr_matrix(K0), None if K1 is None else sp.csr_matrix(K1))
+        recycles = getattr(self._stages[self._stage][0], "recycles", False)
+        kept = [(key[2], entry[0]) for key, entry in self._cache.items()]
+        self._recycled = kept if recycles else []
+        self._cache.clear()
 
     def _with_fallbacks(self, shift, attempt):
         """Return ``attempt()``, on the next stage while it raises ``LinAlgError``."""
@@ -538,8 +619,8 @@ class ShiftedSolver:
             self._cache.move_to_end(key)
         else:
             K = self._pattern.matrix(shift, own_trans)
-            reuse = None
-            if len(self._cache) >= self.cache_size:
+            reuse = self._recycle(np.iscomplexobj(K.data))
+            if reuse is None and len(self._cache) >= self.cache_size:
                 reuse = self._evict(np.iscomplexobj(K.data))
             with _one_blas_thread():
                 ordering = None if rule is None else self._pattern.ordering(rule)
@@ -561,6 +642,16 @@ class ShiftedSolver:
         fact, K, norm = self._cache[key]
         fact_trans = trans and not own_trans
         return fact, (K.T if fact_trans else K), norm, fact_trans, key
+
+    def _recycle(self, is_complex):
+        """Return a factorization of the values before :meth:`refactor` to recycle, or None.
+
+        One of this stage and arithmetic (a PARDISO analysis is tied to its dtype).
+        """
+        for k, (stage, fact) in enumerate(self._recycled):
+            if stage == self._stage and (fact.dtype == complex) == is_complex:
+                return self._recycled.pop(k)[1]
+        return None
 
     def _evict(self, is_complex):
         """Drop the least recently used factorization and return it for recycling, or None.
@@ -658,6 +749,60 @@ class ShiftedSolver:
                 "singular or numerically singular"
             )
         return V
+
+
+class DirectSolver:
+    """Checked direct solves with one sparse matrix ``K``, refactorizable on its pattern.
+
+    The shift-free case of :class:`ShiftedSolver` (``K1 = None``, shift 0): the same
+    backends, elimination orders, fallbacks and checked, refined solves, for a matrix
+    that is not part of a shifted family, such as the saddle-point matrices of Picard
+    and Newton steps or of a time step.  The pattern is that of the stored entries of
+    the first ``K``, explicit zeros included; :meth:`refactor` takes any matrix on it and
+    factorizes at once (PARDISO: numerically, on the first symbolic analysis).
+
+    Parameters
+    ----------
+    K : (N, N) sparse matrix
+    backend : str or backend object, optional
+        A direct backend, see :class:`ShiftedSolver`.
+    """
+
+    def __init__(self, K, *, backend=None):
+        self._solver = ShiftedSolver(K, None, backend=backend, cache_size=1, stored_pattern=True)
+        self.shape = self._solver.shape
+        self._solver.factor(0.0)
+
+    @property
+    def factorizations(self):
+        """Number of numerical factorizations so far (rejected ones included)."""
+        return self._solver.factorizations
+
+    @property
+    def analyses(self):
+        """Number of symbolic analyses so far (PARDISO; SuperLU: one per factorization)."""
+        return self._solver.analyses
+
+    @property
+    def method(self):
+        """The backend in use and its elimination order (see :attr:`ShiftedSolver.method`)."""
+        return self._solver.method
+
+    def matrix(self, trans=False):
+        """Return ``K`` (``trans``: ``K^T``) as CSR on the pattern."""
+        return self._solver.matrix(0.0, trans)
+
+    def refactor(self, K):
+        """Factorize a new matrix on the same pattern (ValueError for an entry outside it)."""
+        self._solver.refactor(K)
+        self._solver.factor(0.0)
+
+    def solve(self, X, trans=False):
+        """Return the solution ``V`` of ``K V = X`` (``trans``: ``K^T V = X``), X (N,) or (N, k).
+
+        Raises ``LinAlgError`` if ``K`` is (numerically) singular on every stage.
+        """
+        return self._solver.solve(0.0, X, trans)
 
 
 def _column_max(R, scale):

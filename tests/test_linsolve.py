@@ -9,6 +9,7 @@ from lowrank import factored_norm, radi, riccati_residual
 from lowrank.linsolve import (
     DEFAULT_BACKEND,
     ConvergenceError,
+    DirectSolver,
     Krylov,
     Pardiso,
     ShiftedSolver,
@@ -96,6 +97,61 @@ def test_pardiso_two_level_only_without_zero_diagonal():
         np.testing.assert_allclose((K0_ + (-1 + 2j) * K1_) @ V, X, atol=1e-12)
         fact = next(iter(solver._cache.values()))[0]
         assert fact.solver.get_iparm()[23] == two_level
+
+
+def _saddle(rng, convection):
+    """Bordered ``[[F, J^T], [J, 0]]`` with F's stored pattern fixed, values ``convection``."""
+    n_p = 6
+    F = sp.random(N, N, density=0.08, random_state=np.random.default_rng(9)) + 4 * sp.identity(N)
+    F = sp.csr_matrix(F)
+    F.data = F.data * (1 + convection * rng.standard_normal(F.nnz))
+    F.data[: N // 3] *= convection != 0  # stored zeros while there is no convection
+    J = sp.csr_matrix(sp.eye(n_p, N) + sp.eye(n_p, N, k=n_p))
+    return sp.bmat([[F, J.T], [J, sp.csr_matrix((n_p, n_p))]], format="csr")
+
+
+@pytest.mark.parametrize("backend", DIRECT)
+def test_direct_solver_refactors_on_the_stored_pattern(backend):
+    """Later matrices are nonzero where the first stores zeros; one PARDISO analysis."""
+    rng = np.random.default_rng(10)
+    first = _saddle(rng, 0.0)
+    assert (first.data == 0).any()
+    solver = DirectSolver(first, backend=backend)
+    X = rng.standard_normal((first.shape[0], 2))
+    analyses = solver.analyses  # the stages PARDISO tried on the first matrix
+    for step in range(4):
+        K = first if step == 0 else _saddle(rng, 0.3)
+        if step:
+            solver.refactor(K)
+        V = solver.solve(X)
+        np.testing.assert_allclose(V, np.linalg.solve(K.toarray(), X), rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(
+            solver.solve(X[:, 0], trans=True),
+            np.linalg.solve(K.toarray().T, X[:, 0]),
+            rtol=1e-10,
+            atol=1e-12,
+        )
+    assert solver.method.startswith(backend)
+    if backend == "pardiso":  # K^T too is refactorized numerically on that analysis
+        assert solver.analyses == analyses
+    else:
+        assert solver.factorizations == 4
+
+
+def test_refactor_refuses_entries_outside_the_pattern():
+    K0, K1 = _family(11)
+    solver = DirectSolver(K0, backend="superlu")
+    outside = sp.csr_matrix(K0 + sp.csr_matrix(([1.0], ([0], [N - 1])), shape=(N, N)))
+    if K0[0, N - 1] == 0 and K0[N - 1, 0] == 0:
+        with pytest.raises(ValueError, match=rf"entry \(0, {N - 1}\) lies outside"):
+            solver.refactor(outside)
+    shifted = ShiftedSolver(K0, K1, backend="superlu")
+    with pytest.raises(ValueError, match="needs K1 exactly when"):
+        shifted.refactor(K0)
+    shifted.refactor(2 * K0, K1)
+    np.testing.assert_allclose(
+        shifted.solve(1.0, np.ones(N)), np.linalg.solve((2 * K0 + K1).toarray(), np.ones(N))
+    )
 
 
 @pytest.mark.parametrize("backend", DIRECT)
