@@ -22,7 +22,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
+
+from lowrank.linsolve import DirectSolver
 
 from .cache import load, save
 from .mesh import _MESH_VERSION, cache_dir
@@ -93,26 +94,6 @@ class SteadyStates:
         return self.iterates[step]
 
 
-def _superlu(K):
-    lu = spla.splu(
-        K.tocsc(),
-        permc_spec="MMD_AT_PLUS_A",
-        diag_pivot_thresh=0.01,
-        options={"SymmetricMode": True},
-    )
-    return lu.solve
-
-
-def _pardiso(K, handle=None):
-    """Factorize with MKL PARDISO (nonsymmetric); refactor ``handle`` on the same pattern."""
-    if handle is not None:
-        handle.refactor(K.data)
-        return handle
-    import pymklpardiso
-
-    return pymklpardiso.PardisoSolver(K, pymklpardiso.MTYPE_REAL_NONSYM)
-
-
 class _SaddleSolver:
     """Solves ``S v - J^T p = f, J v = g`` for a sequence of ``S`` on one sparsity pattern.
 
@@ -120,8 +101,9 @@ class _SaddleSolver:
     :meth:`CylinderWake.convection`, so the bordered matrix keeps its pattern and MKL
     PARDISO (when installed) analyses it once and only refactors numerically in later
     Picard and Newton steps (about 4x cheaper than a new SuperLU factorization).
-    PARDISO's pivot perturbation is repaired by iterative refinement to a backward error
-    of a few ulps; SciPy's SuperLU is the fallback.
+    The factorizations and the checked, refined solves are those of
+    :class:`lowrank.linsolve.DirectSolver` (its elimination order without zero pivots,
+    its fallbacks to SuperLU).
     """
 
     def __init__(self, model):
@@ -159,12 +141,7 @@ class _SaddleSolver:
         self._gather = K.data.astype(np.int64) - 1
         self._K_pattern = (K.indices, K.indptr, K.shape)
         self._fixed = np.concatenate([JT.data, Jm.data, np.zeros(n_p)])
-        self._handle = None
-        self.backend = "pardiso"
-        try:
-            import pymklpardiso  # noqa: F401
-        except ImportError:
-            self.backend = "superlu"
+        self._direct = None
 
     def matrix(self, N=None):
         """Return the bordered CSR matrix for convection ``N`` (on the fixed pattern)."""
@@ -180,16 +157,12 @@ class _SaddleSolver:
         ):
             raise ValueError("convection matrix is not on the model's fixed pattern")
         K = self.matrix(N)
-        b = np.concatenate([f, -g])  # the bordered rows are -J v = -g
+        if self._direct is None:
+            self._direct = DirectSolver(K)
+        else:
+            self._direct.refactor(K)
+        x = self._direct.solve(np.concatenate([f, -g]))  # the bordered rows are -J v = -g
         n = self.shape[0]
-        if self.backend == "pardiso":
-            self._handle = _pardiso(K, self._handle)
-            x = _refine(K, self._handle.solve, b)
-            if x is not None:
-                return x[:n], x[n:]
-            logger.warning("PARDISO refinement stalled; falling back to SuperLU")
-            self.backend, self._handle = "superlu", None
-        x = _superlu(K)(b)
         return x[:n], x[n:]
 
 
@@ -205,19 +178,6 @@ def _on_pattern(M, indices, indptr):
     data = np.zeros(indices.size)
     np.add.at(data, pos, M.data)
     return data
-
-
-def _refine(K, solve, b, *, steps=10):
-    """Iterative refinement to a backward error of a few ulps; None if it stalls."""
-    x = solve(b)
-    norm_K = abs(K).sum(axis=1).max()
-    for _ in range(steps):
-        r = b - K @ x
-        berr = np.abs(r).max() / (norm_K * np.abs(x).max() + np.abs(b).max())
-        if berr < 8 * np.finfo(float).eps:
-            return x
-        x = x + solve(r)
-    return x if berr < 1e-13 else None
 
 
 def _operator(model, N=None):

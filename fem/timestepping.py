@@ -128,7 +128,8 @@ from pathlib import Path
 import numpy as np
 import scipy.linalg as la
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
+
+from lowrank.linsolve import DirectSolver, get_backend
 
 from ._timekernels import ConvectionVector
 from .cache import CacheError, cache_dir, load, save
@@ -305,14 +306,12 @@ def perturbation(model, *, size=1e-5, seed=0):
     if not (isinstance(size, int | float | np.floating) and math.isfinite(size) and size > 0):
         raise ValueError(f"perturbation size must be positive and finite, got {size!r}")
     r = np.random.default_rng(seed).standard_normal(model.n_v)
-    # Pi does not change when E is scaled; scaled to J, SuperLU's threshold pivoting
-    # stays on the diagonal (unscaled, the fill explodes: minutes at the paper's mesh).
+    # Pi does not change when E is scaled; scaled to J, SuperLU's threshold pivoting (the
+    # last fallback) stays on the diagonal (unscaled, the fill explodes at the paper's mesh).
     c = abs(model.E).max() / abs(model.J).max()
-    K = sp.bmat([[model.E / c, -model.J.T], [-model.J, None]], format="csc")
-    lu = spla.splu(
-        K, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.01, options={"SymmetricMode": True}
-    )
-    delta = lu.solve(np.concatenate([model.E @ r / c, np.zeros(model.n_p)]))[: model.n_v]
+    K = sp.bmat([[model.E / c, -model.J.T], [-model.J, None]], format="csr")
+    rhs = np.concatenate([model.E @ r / c, np.zeros(model.n_p)])
+    delta = DirectSolver(K).solve(rhs)[: model.n_v]
     return delta * (size / model.norm(delta))
 
 
@@ -378,66 +377,27 @@ class _Bordered:
         return sp.csr_matrix((data, self.indices, self.indptr), shape=(self.n, self.n))
 
 
-def _pardiso():
-    try:
-        import pymklpardiso
-    except ImportError:  # pragma: no cover - depends on the platform
-        return None
-    return pymklpardiso
+def _factor(solver, K, backend):
+    """Return ``solver`` refactorized on ``K`` (same pattern), or a new one for ``K``.
 
-
-class _Solver:
-    """Direct solver for a sequence of saddle-point matrices with one pattern.
-
-    ``"superlu"``: SciPy's SuperLU tuned as FINDINGS.md measured (MMD on A^T + A,
-    symmetric mode, pivot threshold 0.01).  ``"pardiso"``: MKL PARDISO, one symbolic
-    analysis, numerical refactorizations afterwards.  Every solve is checked by its
-    residual and refined once when it is above ``1e-12`` (PARDISO's pivot
-    perturbation).
+    :class:`lowrank.linsolve.DirectSolver`: PARDISO analyses the pattern once and
+    refactorizes numerically; every solve is checked and refined.
     """
+    if solver is None:
+        return DirectSolver(K, backend=backend)
+    solver.refactor(K)
+    return solver
 
-    def __init__(self, backend):
-        if backend not in ("superlu", "pardiso"):
-            raise ValueError(f"unknown solver backend {backend!r}: 'superlu' or 'pardiso'")
-        if backend == "pardiso" and _pardiso() is None:
-            raise ValueError("backend 'pardiso' needs py-mkl-pardiso; use 'superlu'")
-        self.backend = backend
-        self._pardiso = None
-        self.K = None
-        self.factorizations = 0
 
-    def factor(self, K):
-        self.K = K
-        if self.backend == "superlu":
-            self._lu = spla.splu(
-                K.tocsc(),
-                permc_spec="MMD_AT_PLUS_A",
-                diag_pivot_thresh=0.01,
-                options={"SymmetricMode": True},
-            )
-        else:
-            pm = _pardiso()
-            if self._pardiso is None:
-                self._pardiso = pm.PardisoSolver(
-                    K, pm.MTYPE_REAL_STRUCT_SYM, iparms={1: 2, 7: 0, 9: 13, 10: 0, 12: 0}
-                )
-            else:
-                self._pardiso.refactor(K.data)
-        self.factorizations += 1
+class _OverflowError(FloatingPointError):
+    """A step's right-hand side is not finite: the state it came from has blown up."""
 
-    def _raw(self, b):
-        if self.backend == "superlu":
-            return self._lu.solve(b)
-        return self._pardiso.solve(np.ascontiguousarray(b))
 
-    def solve(self, b):
-        x = self._raw(b)
-        if self.backend == "pardiso":
-            r = b - self.K @ x
-            scale = np.max(np.abs(b), axis=0) + 1e-300
-            if np.max(np.abs(r), axis=0).max() / scale.min() > 1e-12:
-                x = x + self._raw(r)
-        return x
+def _solve(solver, R):
+    """Return ``solver.solve(R)``; :class:`_OverflowError` for a non-finite ``R``."""
+    if not np.all(np.isfinite(R)):
+        raise _OverflowError
+    return solver.solve(R)
 
 
 # ----------------------------------------------------------------------------- the problem
@@ -479,7 +439,7 @@ class _CNAB2:
         self.flow, self.dt, self.B, self.every, self.tol = flow, dt, B, every, tol
         self.relinearizations = 0
         self.extra_factorizations = 0  # made outside self.solver (the BDF1 start)
-        self.solver = _Solver(backend)
+        self.backend, self.solver = backend, None
         self.H = model.convection(v_ref, newton=True)[0]
         self.pattern = _Bordered([model.E, flow.S, self.H], model.J)
         self.linearize(v_ref)
@@ -490,9 +450,8 @@ class _CNAB2:
         self.v_ref = v_ref.copy()
         self.H = model.convection(v_ref, newton=True)[0]
         self.explicit = sp.csr_matrix(model.E / dt - 0.5 * (flow.S + self.H))
-        self.solver.factor(
-            self.pattern.matrix([("E", 1.0 / dt, model.E), ("S", 0.5, flow.S), ("H", 0.5, self.H)])
-        )
+        K = self.pattern.matrix([("E", 1.0 / dt, model.E), ("S", 0.5, flow.S), ("H", 0.5, self.H)])
+        self.solver = _factor(self.solver, K, self.backend)
         self.VB = None
         if self.B is not None:
             zeros = np.zeros((model.n_p, self.B.shape[1]))
@@ -512,7 +471,7 @@ class _CNAB2:
         R = F - self.H @ v
         R_prev = extras["F_prev"] - self.H @ extras["v_prev"]
         rhs = self.explicit @ v - (1.5 * R - 0.5 * R_prev) - self.flow.f_D
-        x = self.solver.solve(np.concatenate([rhs, self.flow.rhs_p]))
+        x = _solve(self.solver, np.concatenate([rhs, self.flow.rhs_p]))
         n_v = self.flow.model.n_v
         extras = {"F_prev": F, "v_prev": v, "v_ref": self.v_ref}
         return x[:n_v], x[n_v:], self.VB, extras, "cn"
@@ -540,9 +499,8 @@ class _SBDF2(_CNAB2):
         model, flow, dt = self.flow.model, self.flow, self.dt
         self.v_ref = v_ref.copy()
         self.H = model.convection(v_ref, newton=True)[0]
-        self.solver.factor(
-            self.pattern.matrix([("E", 1.5 / dt, model.E), ("S", 1.0, flow.S), ("H", 1.0, self.H)])
-        )
+        K = self.pattern.matrix([("E", 1.5 / dt, model.E), ("S", 1.0, flow.S), ("H", 1.0, self.H)])
+        self.solver = _factor(self.solver, K, self.backend)
         self.VB = self._control_response(self.solver)
         self._start = None
 
@@ -556,12 +514,10 @@ class _SBDF2(_CNAB2):
         """BDF1 factorization for the first step (made on demand)."""
         if self._start is None:
             model, flow = self.flow.model, self.flow
-            solver = _Solver(self.solver.backend)
-            solver.factor(
-                self.pattern.matrix(
-                    [("E", 1.0 / self.dt, model.E), ("S", 1.0, flow.S), ("H", 1.0, self.H)]
-                )
+            K = self.pattern.matrix(
+                [("E", 1.0 / self.dt, model.E), ("S", 1.0, flow.S), ("H", 1.0, self.H)]
             )
+            solver = _factor(None, K, self.backend)
             self._start = (solver, self._control_response(solver))
             self.extra_factorizations += 1
         return self._start
@@ -581,7 +537,7 @@ class _SBDF2(_CNAB2):
             rhs = model.E @ (2.0 * v - 0.5 * extras["v_prev"]) / dt - (2.0 * Q - Q_prev)
             rhs -= flow.f_D
             rule = "bdf2"
-        x = solver.solve(np.concatenate([rhs, flow.rhs_p]))
+        x = _solve(solver, np.concatenate([rhs, flow.rhs_p]))
         n_v = model.n_v
         return x[:n_v], x[n_v:], VB, {"F_prev": F, "v_prev": v, "v_ref": self.v_ref}, rule
 
@@ -597,7 +553,7 @@ class _Trapezoidal:
         Jac, _ = model.convection(np.zeros(model.n_v), newton=True)  # the fixed pattern
         self.pattern = _Bordered([model.E, flow.S, Jac], model.J)
         self.fixed = [("E", 1.0 / dt, model.E), ("S", 0.5, flow.S)]
-        self.solver = _Solver(backend)
+        self.backend, self.solver = backend, None
 
     def initial_extras(self, v0):
         return {}
@@ -608,16 +564,17 @@ class _Trapezoidal:
     def step(self, v, extras, n):
         model, flow, dt = self.flow.model, self.flow, self.dt
         Jac, _ = model.convection(v, newton=True)
-        self.solver.factor(self.pattern.matrix([*self.fixed, ("Jac", 0.5, Jac)]))
+        K = self.pattern.matrix([*self.fixed, ("Jac", 0.5, Jac)])
+        self.solver = _factor(self.solver, K, self.backend)
         rhs = (model.E @ v) / dt - 0.5 * (flow.S @ v) + 0.5 * (Jac @ v) - flow.F(v) - flow.f_D
         n = model.n_v
         if self.B is None:
-            x = self.solver.solve(np.concatenate([rhs, flow.rhs_p]))
+            x = _solve(self.solver, np.concatenate([rhs, flow.rhs_p]))
             return x[:n], x[n:], None, {}, "cn"
         m = self.B.shape[1]
         R = np.zeros((n + model.n_p, 1 + m))
         R[:n, 0], R[n:, 0], R[:n, 1:] = rhs, flow.rhs_p, self.B
-        X = self.solver.solve(R)
+        X = _solve(self.solver, R)
         return X[:n, 0], X[n:, 0], X[:, 1:], {}, "cn"
 
 
@@ -754,10 +711,10 @@ def simulate(
     max_speed : float, optional
         Largest admissible ``max |v|``; beyond it (or at non-finite values) the run
         raises :class:`BlowUpError`.  Default ``100 max(|g|, |v0|)``.
-    backend : {'superlu', 'pardiso'}, optional
-        Sparse direct solver; default PARDISO where py-mkl-pardiso imports (numerical
-        refactorizations for 'trapezoidal', and 20 % faster solves than SuperLU at the
-        paper's mesh), else SuperLU.
+    backend : {'superlu', 'pardiso'} or a direct backend object, optional
+        Sparse direct solver of :mod:`lowrank.linsolve` (default
+        :data:`lowrank.linsolve.DEFAULT_BACKEND`: PARDISO where py-mkl-pardiso imports,
+        numerical refactorizations for 'trapezoidal' and re-linearizations).
     callback : callable, optional
         ``callback(step, t, v, y)`` after each step; an exception raised by it stops
         the run (checkpoints written so far are kept).
@@ -833,10 +790,14 @@ def simulate(
             f"v0 is not divergence free (|J v0 + J_D g| = {np.linalg.norm(div):.2e}); start "
             "from a steady state plus fem.timestepping.perturbation()"
         )
+    backend = get_backend(backend)
+    if not hasattr(backend, "factor"):
+        raise ValueError(
+            f"simulate needs a direct backend ('superlu', 'pardiso'), got {backend!r}"
+        )
     v_ref = v0 if linearize_about is None else model.check_velocity(linearize_about)
     if max_speed is None:
         max_speed = 100.0 * max(np.abs(g).max(initial=0.0), np.abs(v0).max(), 1e-300)
-    backend = backend or ("superlu" if _pardiso() is None else "pardiso")
 
     start = time.perf_counter()
     flow = _Flow(model)
@@ -923,8 +884,13 @@ def simulate(
     last_checkpoint = path if path is not None and path.exists() else None
     wall, cpu = time.perf_counter(), time.process_time()
     for n in range(first, steps):
-        v_free, p_free, VB, new_extras, rule = stepper.step(v, extras, n)
-        if K_ctrl is None:
+        try:
+            v_free, p_free, VB, new_extras, rule = stepper.step(v, extras, n)
+        except _OverflowError:  # a finite v beyond max_speed whose convection overflowed
+            v_free = None
+        if v_free is None:
+            v_new, x_new = None, x_K
+        elif K_ctrl is None:
             v_new, p_new, x_new = v_free, p_free, x_K
         else:
             if VB is not VB_last or rule != rule_last:  # a new flow matrix: new Schur complement
@@ -935,7 +901,9 @@ def simulate(
             x_new, u = _controller_step(matrices, rule, x_K, x_K_prev, e_old, e_free, dt, B_K, C_K)
             v_new = v_free + VB[: model.n_v] @ u
             p_new = p_free + VB[model.n_v :] @ u
-        finite = bool(np.all(np.isfinite(v_new)) and np.all(np.isfinite(x_new)))
+        finite = v_new is not None and bool(
+            np.all(np.isfinite(v_new)) and np.all(np.isfinite(x_new))
+        )
         speed = np.abs(v_new).max() if finite else np.inf
         if not (finite and speed <= max_speed):
             seconds.update(_rates(wall, cpu, n - first))
