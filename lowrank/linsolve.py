@@ -693,8 +693,14 @@ class ShiftedSolver:
         numpy.linalg.LinAlgError
             If the matrix is singular or the backward error stays above ``1e-10``, on
             every stage (see the class docstring).
+        ValueError
+            If X has non-finite entries.
         """
         X = np.asarray(X)
+        if not np.all(np.isfinite(X)):  # not the factorization's fault: no fallback
+            raise ValueError(
+                f"right-hand side has {np.size(X) - np.isfinite(X).sum()} non-finite entries"
+            )
         vector = X.ndim == 1
         X = X.reshape(X.shape[0], -1)
 

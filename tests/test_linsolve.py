@@ -138,6 +138,18 @@ def test_direct_solver_refactors_on_the_stored_pattern(backend):
         assert solver.factorizations == 4
 
 
+@pytest.mark.parametrize("backend", DIRECT)
+def test_non_finite_right_hand_side_is_refused_without_fallback(backend):
+    K0, K1 = _family(12)
+    solver = ShiftedSolver(K0, K1, backend=backend)
+    X = np.ones(N)
+    X[3] = np.inf
+    with pytest.raises(ValueError, match="1 non-finite entries"):
+        solver.solve(1.0, X)
+    assert solver.method == (backend if backend == "superlu" else "pardiso")
+    assert solver.factorizations == 0
+
+
 def test_refactor_refuses_entries_outside_the_pattern():
     K0, K1 = _family(11)
     solver = DirectSolver(K0, backend="superlu")
