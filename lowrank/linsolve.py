@@ -96,6 +96,7 @@ class _Pattern:
         self._keys = self._rows * N + self.indices
         transposed = self.indices.astype(np.int64) * N + self._rows
         self.transpose = np.searchsorted(self._keys, transposed)
+        self._diagonal = np.flatnonzero(self.indices == self._rows)  # in row order
         self._orderings = {}
         self._nested = None
         self.assign(K0, K1)
@@ -111,12 +112,12 @@ class _Pattern:
         self.data1 = None if K1 is None else self._scatter(K1)
         N, rows = self.N, self._rows
         # row and column sums of |K0| and |K1|, (2, 2, N): the norm bound, see norm()
-        self._abs_sums = np.array(
-            [
-                [np.bincount(rows, np.abs(d), N), np.bincount(self.indices, np.abs(d), N)]
-                for d in (self.data0, self.data1 if K1 is not None else 0 * self.data0)
-            ]
-        )
+        self._abs_sums = np.zeros((2, 2, N))
+        for k, d in enumerate((self.data0, self.data1) if K1 is not None else (self.data0,)):
+            self._abs_sums[k] = (
+                np.bincount(rows, np.abs(d), N),
+                np.bincount(self.indices, np.abs(d), N),
+            )
         if zero is not None and not np.array_equal(zero, self.zero_diagonal()):
             self._orderings = {}
 
@@ -169,11 +170,9 @@ class _Pattern:
 
     def zero_diagonal(self):
         """Return the (N,) mask of the diagonal entries that are zero in K0 and K1."""
-        diagonal = self.indices == np.repeat(np.arange(self.N), np.diff(self.indptr))
-        zero = np.zeros(self.N, bool)
-        zero[self.indices[diagonal]] = self.data0[diagonal] == 0
+        zero = self.data0[self._diagonal] == 0  # the pattern holds the whole diagonal
         if self.data1 is not None:
-            zero[self.indices[diagonal]] &= self.data1[diagonal] == 0
+            zero &= self.data1[self._diagonal] == 0
         return zero
 
     def _nested_dissection(self):
