@@ -19,6 +19,7 @@ from pathlib import Path
 
 import fem
 from benchmarks import dfg_periodic
+from benchmarks._threads import add_threads_argument, limit_threads
 
 #: Reference values (Schaefer & Turek 1996; John & Matthies 2001), 2D-1: U_max = 0.3.
 REFERENCE = {
@@ -75,36 +76,37 @@ def main(argv=None):
     parser.add_argument("--out", default="results/dfg.json")
     parser.add_argument("--cache", action="store_true", help="use the on-disk caches")
     parser.add_argument("--picard-steps", type=int, default=3)
+    add_threads_argument(parser)
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
-
-    ref = REFERENCE[args.case]
-    print(f"DFG {args.case}: U_max = {ref['U_max']}, nu = {ref['nu']}")
-    print(
-        f"{'level':>5} {'n_v':>8} {'n_p':>7} {'c_D':>10} {'err':>9} {'c_L':>10} "
-        f"{'err':>9} {'delta_p':>9} {'err':>9} {'time s':>7}"
-    )
-    rows = []
-    for level in args.level:
-        r = run(args.case, level, cache=args.cache, picard_steps=args.picard_steps)
-        e = r["rel_err"]
+    with limit_threads(args.threads):
+        ref = REFERENCE[args.case]
+        print(f"DFG {args.case}: U_max = {ref['U_max']}, nu = {ref['nu']}")
         print(
-            f"{level:>5} {r['n_v']:>8} {r['n_p']:>7} {r['c_D']:>10.6f} {e['c_D']:>9.2e} "
-            f"{r['c_L']:>10.6f} {e['c_L']:>9.2e} {r['delta_p']:>9.6f} {e['delta_p']:>9.2e} "
-            f"{r['timings']['total']:>7.2f}",
-            flush=True,
+            f"{'level':>5} {'n_v':>8} {'n_p':>7} {'c_D':>10} {'err':>9} {'c_L':>10} "
+            f"{'err':>9} {'delta_p':>9} {'err':>9} {'time s':>7}"
         )
-        rows.append(r)
-    print(
-        f"{'ref':>5} {'':>8} {'':>7} {ref['c_D']:>10.6f} {'':>9} {ref['c_L']:>10.6f} "
-        f"{'':>9} {ref['delta_p']:>9.6f}"
-    )
-    t = rows[-1]["timings"]
-    print("timings (s, last level): " + ", ".join(f"{k} {v:.2f}" for k, v in t.items()))
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(rows[0] if len(rows) == 1 else {"rows": rows}, indent=2))
-    print(f"wrote {out}")
+        rows = []
+        for level in args.level:
+            r = run(args.case, level, cache=args.cache, picard_steps=args.picard_steps)
+            e = r["rel_err"]
+            print(
+                f"{level:>5} {r['n_v']:>8} {r['n_p']:>7} {r['c_D']:>10.6f} {e['c_D']:>9.2e} "
+                f"{r['c_L']:>10.6f} {e['c_L']:>9.2e} {r['delta_p']:>9.6f} {e['delta_p']:>9.2e} "
+                f"{r['timings']['total']:>7.2f}",
+                flush=True,
+            )
+            rows.append(r)
+        print(
+            f"{'ref':>5} {'':>8} {'':>7} {ref['c_D']:>10.6f} {'':>9} {ref['c_L']:>10.6f} "
+            f"{'':>9} {ref['delta_p']:>9.6f}"
+        )
+        t = rows[-1]["timings"]
+        print("timings (s, last level): " + ", ".join(f"{k} {v:.2f}" for k, v in t.items()))
+        out = Path(args.out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(rows[0] if len(rows) == 1 else {"rows": rows}, indent=2))
+        print(f"wrote {out}")
 
 
 if __name__ == "__main__":

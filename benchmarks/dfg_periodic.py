@@ -7,8 +7,8 @@ then runs each scheme from the spun-up state for ``--measure`` seconds, drops th
 first ``--discard`` seconds, and reads off the periodic flow: c_D,max, c_L,max, the
 Strouhal number ``St = f D / U_mean`` from the lift period, and the pressure difference
 at ``t0 + 1/(2f)`` with ``t0`` a maximum of c_L (Schaefer & Turek 1996).  Prints them
-against the reference ranges and writes JSON (``--out``).  One BLAS thread in all
-sparse factorizations and solves.
+against the reference ranges and writes JSON (``--out``).  BLAS runs with ``--threads``
+threads (default 1).
 """
 
 from __future__ import annotations
@@ -23,6 +23,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 
 import fem
+from benchmarks._threads import add_threads_argument, limit_threads
 from fem import timestepping as ts
 
 #: Reference ranges (Schaefer & Turek 1996), 2D-2: U_max = 1.5, nu = 1e-3.
@@ -218,54 +219,55 @@ def main(argv=None):
     parser.add_argument("--measure", type=float, default=2.0, help="seconds per scheme")
     parser.add_argument("--discard", type=float, default=0.7, help="seconds not analyzed")
     parser.add_argument("--out", default="results/dfg_2d2.json")
+    add_threads_argument(parser)
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
-
-    print(f"DFG 2D-2: U_max = {REFERENCE['U_max']}, nu = {REFERENCE['nu']}")
-    print(
-        f"{'level':>5} {'n_v':>7} {'scheme':>11} {'dt':>7} {'c_D,max':>8} {'c_L,max':>8} "
-        f"{'St':>7} {'dp':>7} {'spread':>8} {'ms/step':>8}"
-    )
-    rows = []
-    for level in args.level:
-        for dt in args.dt:
-            for scheme in args.scheme:
-                r = run(
-                    level,
-                    scheme=scheme,
-                    dt=dt,
-                    spinup=args.spinup,
-                    spinup_dt=args.spinup_dt,
-                    measure=args.measure,
-                    discard=args.discard,
-                    relinearize=args.relinearize,
-                    series_dir=Path(args.out).parent,
-                )
-                if "blew_up" in r:
+    with limit_threads(args.threads):
+        print(f"DFG 2D-2: U_max = {REFERENCE['U_max']}, nu = {REFERENCE['nu']}")
+        print(
+            f"{'level':>5} {'n_v':>7} {'scheme':>11} {'dt':>7} {'c_D,max':>8} {'c_L,max':>8} "
+            f"{'St':>7} {'dp':>7} {'spread':>8} {'ms/step':>8}"
+        )
+        rows = []
+        for level in args.level:
+            for dt in args.dt:
+                for scheme in args.scheme:
+                    r = run(
+                        level,
+                        scheme=scheme,
+                        dt=dt,
+                        spinup=args.spinup,
+                        spinup_dt=args.spinup_dt,
+                        measure=args.measure,
+                        discard=args.discard,
+                        relinearize=args.relinearize,
+                        series_dir=Path(args.out).parent,
+                    )
+                    if "blew_up" in r:
+                        print(
+                            f"{level:>5} {r['n_v']:>7} {scheme:>11} {dt:>7.4f} blew up at "
+                            f"t = {r['blew_up']:.3f} (after the spin-up)",
+                            flush=True,
+                        )
+                        rows.append(r)
+                        continue
+                    flags = "".join("" if ok else f" {q} outside" for q, ok in r["inside"].items())
                     print(
-                        f"{level:>5} {r['n_v']:>7} {scheme:>11} {dt:>7.4f} blew up at "
-                        f"t = {r['blew_up']:.3f} (after the spin-up)",
+                        f"{level:>5} {r['n_v']:>7} {scheme:>11} {dt:>7.4f} {r['c_D_max']:>8.4f} "
+                        f"{r['c_L_max']:>8.4f} {r['St']:>7.4f} {r['delta_p']:>7.4f} "
+                        f"{r['spread']:>8.1e} {1e3 * r['seconds_per_step']:>8.1f}{flags}",
                         flush=True,
                     )
                     rows.append(r)
-                    continue
-                flags = "".join("" if ok else f" {q} outside" for q, ok in r["inside"].items())
-                print(
-                    f"{level:>5} {r['n_v']:>7} {scheme:>11} {dt:>7.4f} {r['c_D_max']:>8.4f} "
-                    f"{r['c_L_max']:>8.4f} {r['St']:>7.4f} {r['delta_p']:>7.4f} "
-                    f"{r['spread']:>8.1e} {1e3 * r['seconds_per_step']:>8.1f}{flags}",
-                    flush=True,
-                )
-                rows.append(r)
-    lo = {q: f"[{a}, {b}]" for q, (a, b) in REFERENCE["ranges"].items()}
-    print(
-        f"{'ref':>5} {'':>7} {'':>11} {'':>7} c_D,max {lo['c_D_max']}, c_L,max "
-        f"{lo['c_L_max']}, St {lo['St']}, dp {lo['delta_p']}"
-    )
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"rows": rows}, indent=2))
-    print(f"wrote {out}")
+        lo = {q: f"[{a}, {b}]" for q, (a, b) in REFERENCE["ranges"].items()}
+        print(
+            f"{'ref':>5} {'':>7} {'':>11} {'':>7} c_D,max {lo['c_D_max']}, c_L,max "
+            f"{lo['c_L_max']}, St {lo['St']}, dp {lo['delta_p']}"
+        )
+        out = Path(args.out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps({"rows": rows}, indent=2))
+        print(f"wrote {out}")
 
 
 if __name__ == "__main__":

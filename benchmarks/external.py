@@ -50,8 +50,8 @@ import numpy as np
 import scipy.io
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
-from threadpoolctl import threadpool_limits
 
+from benchmarks._threads import add_threads_argument, limit_threads
 from fem.cache import cache_dir, load, save
 
 __all__ = [
@@ -286,14 +286,13 @@ def _bordered_solve(K, J, rhs_v, rhs_p):
     """Solve ``[[K, -J^T], [J, 0]] [v; p] = [rhs_v; rhs_p]`` (the file's sign of J^T p)."""
     zero = sp.csr_matrix((J.shape[0], J.shape[0]))
     S = sp.bmat([[K, -J.T], [J, zero]], format="csc")
-    with threadpool_limits(1):
-        lu = spla.splu(
-            S,
-            permc_spec="MMD_AT_PLUS_A",
-            diag_pivot_thresh=0.01,
-            options={"SymmetricMode": True},
-        )
-        x = lu.solve(np.concatenate([rhs_v, rhs_p]))
+    lu = spla.splu(
+        S,
+        permc_spec="MMD_AT_PLUS_A",
+        diag_pivot_thresh=0.01,
+        options={"SymmetricMode": True},
+    )
+    x = lu.solve(np.concatenate([rhs_v, rhs_p]))
     return x[: K.shape[0]], x[K.shape[0] :]
 
 
@@ -692,22 +691,21 @@ def rightmost_eigenvalues(E, A, J, *, shifts=(0.5, 0.5 + 4j, 0.5 + 8j, 0.5 + 12j
     for shift in shifts:
         K = sp.bmat([[A - shift * E, J.T], [J, zero]], format="csc")
         dtype = complex if complex(shift).imag else float
-        with threadpool_limits(1):
-            lu = spla.splu(
-                K.astype(dtype),
-                permc_spec="MMD_AT_PLUS_A",
-                diag_pivot_thresh=0.01,
-                options={"SymmetricMode": True},
-            )
+        lu = spla.splu(
+            K.astype(dtype),
+            permc_spec="MMD_AT_PLUS_A",
+            diag_pivot_thresh=0.01,
+            options={"SymmetricMode": True},
+        )
 
-            def matvec(x, lu=lu, dtype=dtype):
-                rhs = np.concatenate([E @ x, np.zeros(n_p, dtype=np.result_type(x, dtype))])
-                return lu.solve(rhs.astype(dtype))[:n]
+        def matvec(x, lu=lu, dtype=dtype):
+            rhs = np.concatenate([E @ x, np.zeros(n_p, dtype=np.result_type(x, dtype))])
+            return lu.solve(rhs.astype(dtype))[:n]
 
-            op = spla.LinearOperator((n, n), matvec=matvec, dtype=dtype)
-            # A start vector in ker J keeps Arnoldi away from the null space of E Pi.
-            start = matvec(np.random.default_rng(0).standard_normal(n))
-            mu = spla.eigs(op, k=k, which="LM", tol=tol, v0=start, return_eigenvectors=False)
+        op = spla.LinearOperator((n, n), matvec=matvec, dtype=dtype)
+        # A start vector in ker J keeps Arnoldi away from the null space of E Pi.
+        start = matvec(np.random.default_rng(0).standard_normal(n))
+        mu = spla.eigs(op, k=k, which="LM", tol=tol, v0=start, return_eigenvectors=False)
         lam = shift + 1.0 / mu
         found.extend(lam)
         if complex(shift).imag:
@@ -739,67 +737,70 @@ def main(argv=None):
     parser.add_argument("--nu", type=float, default=1e-3)
     parser.add_argument("--no-cache", action="store_true", help="recompute and overwrite")
     parser.add_argument("--out", default="results/external.json")
+    add_threads_argument(parser)
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
+    with limit_threads(args.threads):
+        out = {"nu": args.nu}
+        t = time.perf_counter()
+        model = load_quadratic_model()
+        out["load_seconds"] = time.perf_counter() - t
+        print(
+            f"loaded {DATA_FILE}: n = {model.n}, n_p = {model.n_p} ({out['load_seconds']:.1f} s)"
+        )
 
-    out = {"nu": args.nu}
-    t = time.perf_counter()
-    model = load_quadratic_model()
-    out["load_seconds"] = time.perf_counter() - t
-    print(f"loaded {DATA_FILE}: n = {model.n}, n_p = {model.n_p} ({out['load_seconds']:.1f} s)")
+        # Both residuals are affine in nu: fit nu by least squares (a: d residual / d nu).
+        v, p = model.v_ss_nse, model.p_ss_nse
+        a = (model.A @ v - model.fv_diff) / FILE_VISCOSITY
+        b = model.residual(v, p, 0.0)[0]
+        nu_fit = -(a @ b) / (a @ a)
+        res = model.relative_residual(v, p, nu_fit)
+        out["v_ss_nse"] = {"nu_fit": nu_fit, "rel_residual": res}
+        print(
+            f"v_ss_nse: best-fit nu = {nu_fit:.12g} (Re = {FILE_VISCOSITY / nu_fit:.6g}), "
+            f"relative NSE residual there {res:.2e}"
+        )
+        v, p = model.v_ss_stokes, model.p_ss_stokes
+        a = (model.A @ v - model.fv_diff) / FILE_VISCOSITY
+        b = -(model.J.T @ p) - model.fv
+        nu_fit = -(a @ b) / (a @ a)
+        res = np.linalg.norm(nu_fit * a + b) / np.linalg.norm(model.forcing(nu_fit))
+        out["v_ss_stokes"] = {"nu_fit": nu_fit, "rel_stokes_residual": res}
+        print(
+            f"v_ss_stokes: best-fit nu = {nu_fit:.12g}, relative Stokes residual (no "
+            f"convection, no lift terms) there {res:.2e}"
+        )
 
-    # Both residuals are affine in nu: fit nu by least squares (a: d residual / d nu).
-    v, p = model.v_ss_nse, model.p_ss_nse
-    a = (model.A @ v - model.fv_diff) / FILE_VISCOSITY
-    b = model.residual(v, p, 0.0)[0]
-    nu_fit = -(a @ b) / (a @ a)
-    res = model.relative_residual(v, p, nu_fit)
-    out["v_ss_nse"] = {"nu_fit": nu_fit, "rel_residual": res}
-    print(
-        f"v_ss_nse: best-fit nu = {nu_fit:.12g} (Re = {FILE_VISCOSITY / nu_fit:.6g}), "
-        f"relative NSE residual there {res:.2e}"
-    )
-    v, p = model.v_ss_stokes, model.p_ss_stokes
-    a = (model.A @ v - model.fv_diff) / FILE_VISCOSITY
-    b = -(model.J.T @ p) - model.fv
-    nu_fit = -(a @ b) / (a @ a)
-    res = np.linalg.norm(nu_fit * a + b) / np.linalg.norm(model.forcing(nu_fit))
-    out["v_ss_stokes"] = {"nu_fit": nu_fit, "rel_stokes_residual": res}
-    print(
-        f"v_ss_stokes: best-fit nu = {nu_fit:.12g}, relative Stokes residual (no "
-        f"convection, no lift terms) there {res:.2e}"
-    )
+        t = time.perf_counter()
+        state = steady_state(model, args.nu)
+        out["steady"] = {
+            "seconds": time.perf_counter() - t,
+            "residuals": list(state.residuals),
+            "picard_steps": state.picard_steps,
+            "newton_steps": state.newton_steps,
+        }
+        print(
+            f"steady state at nu = {args.nu}: {state.picard_steps} Picard + "
+            f"{state.newton_steps} Newton steps, relative residual {state.residual:.2e}, "
+            f"{out['steady']['seconds']:.1f} s"
+        )
+        fd = finite_difference_check(model, state.v, args.nu)
+        out["fd_linearization_error"] = fd
+        print(f"linearization vs central differences: relative error {fd:.2e}")
 
-    t = time.perf_counter()
-    state = steady_state(model, args.nu)
-    out["steady"] = {
-        "seconds": time.perf_counter() - t,
-        "residuals": list(state.residuals),
-        "picard_steps": state.picard_steps,
-        "newton_steps": state.newton_steps,
-    }
-    print(
-        f"steady state at nu = {args.nu}: {state.picard_steps} Picard + "
-        f"{state.newton_steps} Newton steps, relative residual {state.residual:.2e}, "
-        f"{out['steady']['seconds']:.1f} s"
-    )
-    fd = finite_difference_check(model, state.v, args.nu)
-    out["fd_linearization_error"] = fd
-    print(f"linearization vs central differences: relative error {fd:.2e}")
-
-    t = time.perf_counter()
-    ext = external_model(args.nu, cache=not args.no_cache)
-    out["model_seconds"] = time.perf_counter() - t
-    t = time.perf_counter()
-    lam = rightmost_eigenvalues(ext.E, ext.A, ext.J)
-    out["eig_seconds"] = time.perf_counter() - t
-    out["rightmost_eigenvalues"] = [[z.real, z.imag] for z in lam[:8]]
-    print(f"rightmost eigenvalues ({out['eig_seconds']:.1f} s):")
-    for z in lam[:8]:
-        print(f"  {z.real:+.6f} {z.imag:+.6f}i")
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps(out, indent=2))
-    print(f"wrote {args.out}")
+        t = time.perf_counter()
+        ext = external_model(args.nu, cache=not args.no_cache)
+        out["model_seconds"] = time.perf_counter() - t
+        t = time.perf_counter()
+        lam = rightmost_eigenvalues(ext.E, ext.A, ext.J)
+        out["eig_seconds"] = time.perf_counter() - t
+        out["rightmost_eigenvalues"] = [[z.real, z.imag] for z in lam[:8]]
+        print(f"rightmost eigenvalues ({out['eig_seconds']:.1f} s):")
+        for z in lam[:8]:
+            print(f"  {z.real:+.6f} {z.imag:+.6f}i")
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(json.dumps(out, indent=2))
+        print(f"wrote {args.out}")
 
 
 if __name__ == "__main__":

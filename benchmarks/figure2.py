@@ -11,7 +11,7 @@ panel uncontrolled, lower panel controlled).  It also times the paper's semi-exp
 trapezoidal rule for ``--time-steps`` steps beside the constant-matrix scheme.
 
 Writes ``--png`` and the JSON summary ``--out``.  Both runs checkpoint under the cache
-directory, so an interrupted run resumes.  One BLAS thread in sparse factorizations.
+directory, so an interrupted run resumes.  BLAS runs with ``--threads`` threads (default 1).
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 import fem
+from benchmarks._threads import add_threads_argument, limit_threads
 from fem import timestepping as ts
 from fem.cache import check_writable, load, save
 
@@ -172,6 +173,7 @@ def main(argv=None):
     )
     parser.add_argument("--png", default="results/figure2.png")
     parser.add_argument("--out", default="results/figure2.json")
+    add_threads_argument(parser)
     args = parser.parse_args(argv)
     try:
         check_writable(Path(args.png).parent, Path(args.out).parent)
@@ -180,132 +182,137 @@ def main(argv=None):
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
     for name in ("fem.steady", "fem.cylinder", "skfem", "lowrank.radi"):
         logging.getLogger(name).setLevel(logging.WARNING)
-
-    model = fem.cylinder_wake(args.level)
-    states = model.steady_states()
-    v_inf = states.v_inf
-    y_ref = model.outputs(v_inf)
-    delta = ts.perturbation(model, size=args.size, seed=args.seed)
-    print(
-        f"level {args.level}: n_v = {model.n_v}, Re = {model.params.reynolds(reference='peak'):g} "
-        f"(peak), dt = {args.dt}, T = {args.T}, scheme {args.scheme}",
-        flush=True,
-    )
-
-    def checkpoint(tag):
-        options = (args.level, args.T, args.dt, args.size, args.seed, args.relinearize_tol)
-        digest = hashlib.sha1(repr(options).encode())
-        return fem.cache_dir() / f"figure2_{tag}_{args.scheme}_{digest.hexdigest()[:12]}.npz"
-
-    runs, summary = {}, {}
-    tol = None if args.relinearize_tol <= 0 else args.relinearize_tol * model.params.U_max
-    common = dict(T=args.T, dt=args.dt, scheme=args.scheme, y_ref=y_ref, linearize_about=v_inf)
-    if args.scheme != "trapezoidal":
-        common["relinearize_tol"] = tol
-    print("uncontrolled run ...", flush=True)
-    try:
-        run = ts.simulate(model, v_inf + delta, checkpoint=checkpoint("uncontrolled"), **common)
-        blew_up = None
-    except ts.BlowUpError as err:  # plot what there is, and say so
-        run, blew_up = err.trajectory, err.step * args.dt
-        print(f"  {err}", flush=True)
-    runs["uncontrolled" + ("" if blew_up is None else f" (blew up at t = {blew_up:.2f})")] = run
-    summary["uncontrolled"] = {**_summary(run), "blew_up": blew_up}
-    print(f"  {summary['uncontrolled']}", flush=True)
-
-    info = None
-    if args.controller is not None:
-        print(f"controller K_{args.controller} ...", flush=True)
-        K, info = robust_controller(
-            model,
-            states,
-            args.controller,
-            gamma_factor=args.gamma_factor,
-            gamma_from=args.gamma_from,
-            order=args.order,
-            tol=args.riccati_tol,
+    with limit_threads(args.threads):
+        model = fem.cylinder_wake(args.level)
+        states = model.steady_states()
+        v_inf = states.v_inf
+        y_ref = model.outputs(v_inf)
+        delta = ts.perturbation(model, size=args.size, seed=args.seed)
+        print(
+            f"level {args.level}: n_v = {model.n_v}, "
+            f"Re = {model.params.reynolds(reference='peak'):g} (peak), dt = {args.dt}, "
+            f"T = {args.T}, scheme {args.scheme}",
+            flush=True,
         )
-        print(f"  {info}", flush=True)
-        matrices = hashlib.sha1(b"".join(M.tobytes() for M in (K.A, K.B, K.C))).hexdigest()
-        tag = f"K{args.controller}_{K.order}_{args.gamma_factor}_{matrices[:8]}"
-        if (args.riccati_tol, args.gamma_from, args.order) != (1e-10, "mg", None):
-            tag += f"_{args.riccati_tol}_{args.gamma_from}_{args.order}"
+
+        def checkpoint(tag):
+            options = (args.level, args.T, args.dt, args.size, args.seed, args.relinearize_tol)
+            digest = hashlib.sha1(repr(options).encode())
+            return fem.cache_dir() / f"figure2_{tag}_{args.scheme}_{digest.hexdigest()[:12]}.npz"
+
+        runs, summary = {}, {}
+        tol = None if args.relinearize_tol <= 0 else args.relinearize_tol * model.params.U_max
+        common = dict(T=args.T, dt=args.dt, scheme=args.scheme, y_ref=y_ref, linearize_about=v_inf)
+        if args.scheme != "trapezoidal":
+            common["relinearize_tol"] = tol
+        print("uncontrolled run ...", flush=True)
         try:
             run = ts.simulate(
-                model,
-                v_inf + delta,
-                controller=K,
-                checkpoint=checkpoint(tag),
-                **common,
+                model, v_inf + delta, checkpoint=checkpoint("uncontrolled"), **common
             )
             blew_up = None
-        except ts.BlowUpError as err:
+        except ts.BlowUpError as err:  # plot what there is, and say so
             run, blew_up = err.trajectory, err.step * args.dt
             print(f"  {err}", flush=True)
-        label = f"controlled, K_{args.controller}"
-        runs[label + ("" if blew_up is None else f" (blew up at t = {blew_up:.2f})")] = run
-        summary["controlled"] = {**_summary(run), "blew_up": blew_up}
-        print(f"  {summary['controlled']}", flush=True)
-    else:
-        summary["controlled"] = None
-        print("no controller: the lower panel is left out", flush=True)
+        runs["uncontrolled" + ("" if blew_up is None else f" (blew up at t = {blew_up:.2f})")] = (
+            run
+        )
+        summary["uncontrolled"] = {**_summary(run), "blew_up": blew_up}
+        print(f"  {summary['uncontrolled']}", flush=True)
 
-    timing = {}
-    if args.time_steps > 0:
-        for scheme in ts.SCHEMES:
-            timed = ts.simulate(
+        info = None
+        if args.controller is not None:
+            print(f"controller K_{args.controller} ...", flush=True)
+            K, info = robust_controller(
                 model,
-                v_inf + delta,
-                T=args.time_steps * args.dt,
-                dt=args.dt,
-                scheme=scheme,
-                y_ref=y_ref,
-                linearize_about=v_inf,
+                states,
+                args.controller,
+                gamma_factor=args.gamma_factor,
+                gamma_from=args.gamma_from,
+                order=args.order,
+                tol=args.riccati_tol,
             )
-            timing[scheme] = {
-                "seconds_per_step": timed.seconds["per_step"],
-                "cpu_seconds_per_step": timed.seconds["per_step_cpu"],
-                "setup_seconds": timed.seconds["setup"],
-                "steps": timed.steps,
-            }
-            print(
-                f"timing {scheme}: {1e3 * timed.seconds['per_step']:.1f} ms/step wall, "
-                f"{1e3 * timed.seconds['per_step_cpu']:.1f} ms/step CPU, setup "
-                f"{timed.seconds['setup']:.2f} s",
-                flush=True,
-            )
+            print(f"  {info}", flush=True)
+            matrices = hashlib.sha1(b"".join(M.tobytes() for M in (K.A, K.B, K.C))).hexdigest()
+            tag = f"K{args.controller}_{K.order}_{args.gamma_factor}_{matrices[:8]}"
+            if (args.riccati_tol, args.gamma_from, args.order) != (1e-10, "mg", None):
+                tag += f"_{args.riccati_tol}_{args.gamma_from}_{args.order}"
+            try:
+                run = ts.simulate(
+                    model,
+                    v_inf + delta,
+                    controller=K,
+                    checkpoint=checkpoint(tag),
+                    **common,
+                )
+                blew_up = None
+            except ts.BlowUpError as err:
+                run, blew_up = err.trajectory, err.step * args.dt
+                print(f"  {err}", flush=True)
+            label = f"controlled, K_{args.controller}"
+            runs[label + ("" if blew_up is None else f" (blew up at t = {blew_up:.2f})")] = run
+            summary["controlled"] = {**_summary(run), "blew_up": blew_up}
+            print(f"  {summary['controlled']}", flush=True)
+        else:
+            summary["controlled"] = None
+            print("no controller: the lower panel is left out", flush=True)
 
-    png = Path(args.png)
-    png.parent.mkdir(parents=True, exist_ok=True)
-    plot(
-        runs,
-        png,
-        title=(
-            f"outputs y - C v_inf, level {args.level} (n_v = {model.n_v}), "
-            f"||delta||_E = {args.size:g}, {args.scheme}, dt = {args.dt}"
-        ),
-    )
-    summary_steps = next(iter(runs.values())).steps
-    per_step = timing.get(args.scheme, {}).get("seconds_per_step", run.seconds["per_step"])
-    result = {
-        **summary,
-        "seconds_per_step": per_step,
-        "steps": summary_steps,
-        "scheme": args.scheme,
-        "timing": timing,
-        "level": args.level,
-        "n_v": model.n_v,
-        "dt": args.dt,
-        "T": args.T,
-        "perturbation": args.size,
-        "relinearize_tol": tol,
-        "controller": info,
-        "png": str(png),
-    }
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=2))
-    print(f"wrote {png} and {out}")
+        timing = {}
+        if args.time_steps > 0:
+            for scheme in ts.SCHEMES:
+                timed = ts.simulate(
+                    model,
+                    v_inf + delta,
+                    T=args.time_steps * args.dt,
+                    dt=args.dt,
+                    scheme=scheme,
+                    y_ref=y_ref,
+                    linearize_about=v_inf,
+                )
+                timing[scheme] = {
+                    "seconds_per_step": timed.seconds["per_step"],
+                    "cpu_seconds_per_step": timed.seconds["per_step_cpu"],
+                    "setup_seconds": timed.seconds["setup"],
+                    "steps": timed.steps,
+                }
+                print(
+                    f"timing {scheme}: {1e3 * timed.seconds['per_step']:.1f} ms/step wall, "
+                    f"{1e3 * timed.seconds['per_step_cpu']:.1f} ms/step CPU, setup "
+                    f"{timed.seconds['setup']:.2f} s",
+                    flush=True,
+                )
+
+        png = Path(args.png)
+        png.parent.mkdir(parents=True, exist_ok=True)
+        plot(
+            runs,
+            png,
+            title=(
+                f"outputs y - C v_inf, level {args.level} (n_v = {model.n_v}), "
+                f"||delta||_E = {args.size:g}, {args.scheme}, dt = {args.dt}"
+            ),
+        )
+        summary_steps = next(iter(runs.values())).steps
+        per_step = timing.get(args.scheme, {}).get("seconds_per_step", run.seconds["per_step"])
+        result = {
+            **summary,
+            "seconds_per_step": per_step,
+            "steps": summary_steps,
+            "scheme": args.scheme,
+            "timing": timing,
+            "level": args.level,
+            "n_v": model.n_v,
+            "dt": args.dt,
+            "T": args.T,
+            "perturbation": args.size,
+            "relinearize_tol": tol,
+            "controller": info,
+            "png": str(png),
+        }
+        out = Path(args.out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(result, indent=2))
+        print(f"wrote {png} and {out}")
 
 
 if __name__ == "__main__":

@@ -19,10 +19,10 @@ Cases (each written to the JSON as ``{"case", "n", "norm", "peak_frequency",
   linearization about ``v_inf`` with the same ``Y``.
 
 ``--kernels`` adds the numba kernel measurement (small dense transfer functions on 4,000
-frequencies against NumPy's batched solve).  BLAS threads are limited to one around
-sparse factorizations and solves (lowrank.linsolve does it).  ``--backend`` (default
-superlu) picks the sparse solver: with PARDISO a transposed solve costs a second numerical
-refactorization per frequency (counted), but the run was faster here.
+frequencies against NumPy's batched solve).  BLAS runs with ``--threads`` threads
+(default 1), in the worker processes too.  ``--backend`` (default superlu) picks the
+sparse solver: with PARDISO a transposed solve costs a second numerical refactorization
+per frequency (counted), but the run was faster here.
 
 Usage: ``python -m benchmarks.hinf --out results/hinf.json [--cases brute,picard,coprime]``
 """
@@ -39,8 +39,8 @@ from types import SimpleNamespace
 
 import numpy as np
 import scipy.optimize as sopt
-from threadpoolctl import threadpool_limits
 
+from benchmarks._threads import add_threads_argument, limit_threads, limit_worker_threads
 from lowrank.hinf import hinf_norm
 from lowrank.transfer import DenseSystem, DescriptorSystem
 
@@ -300,12 +300,11 @@ def kernels(points=4000, sizes=((20, 2), (100, 4), (200, 4))):
         fast = system.sigma_max(omegas)
         t_numba = time.perf_counter() - t0
         t0 = time.perf_counter()
-        with threadpool_limits(1):
-            slow = []
-            for chunk in np.array_split(omegas, max(points // 100, 1)):
-                M = 1j * chunk[:, None, None] * E - A
-                X = np.linalg.solve(M, np.broadcast_to(B.astype(complex), (chunk.size, n, m)))
-                slow.append(np.linalg.svd(C @ X, compute_uv=False)[:, 0])
+        slow = []
+        for chunk in np.array_split(omegas, max(points // 100, 1)):
+            M = 1j * chunk[:, None, None] * E - A
+            X = np.linalg.solve(M, np.broadcast_to(B.astype(complex), (chunk.size, n, m)))
+            slow.append(np.linalg.svd(C @ X, compute_uv=False)[:, 0])
         t_numpy = time.perf_counter() - t0
         err = float(np.max(np.abs(fast - np.concatenate(slow)) / np.concatenate(slow)))
         rows.append(
@@ -344,6 +343,7 @@ def main(argv=None):
     parser.add_argument("--backend", default="superlu")
     parser.add_argument("--kernels", action="store_true")
     parser.add_argument("--verbose", action="store_true")
+    add_threads_argument(parser)
     args = parser.parse_args(argv)
     logging.basicConfig(
         level=logging.INFO if args.verbose else logging.WARNING,
@@ -351,27 +351,34 @@ def main(argv=None):
     )
     logger.setLevel(logging.INFO)
     logging.getLogger("lowrank.hinf").setLevel(logging.INFO)
-    cases = {"brute": case_brute, "picard": case_picard, "coprime": case_coprime}
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    report = {"cases": [], "settings": vars(args)}
+    with limit_threads(args.threads):
+        cases = {"brute": case_brute, "picard": case_picard, "coprime": case_coprime}
+        out = Path(args.out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        report = {"cases": [], "settings": vars(args)}
 
-    def save():
-        out.write_text(json.dumps(report, indent=2, default=float))
+        def save():
+            out.write_text(json.dumps(report, indent=2, default=float))
 
-    if args.kernels:
-        report["kernels"] = kernels()
-        save()
-    executor = ProcessPoolExecutor(args.workers) if args.workers > 1 else None
-    try:
-        for name in [c for c in args.cases.split(",") if c]:
-            print(f"== case {name}", flush=True)
-            report["cases"].append(cases[name](args, executor))
+        if args.kernels:
+            report["kernels"] = kernels()
             save()
-    finally:
-        if executor is not None:
-            executor.shutdown()
-    print(f"wrote {out}")
+        executor = (
+            ProcessPoolExecutor(
+                args.workers, initializer=limit_worker_threads, initargs=(args.threads,)
+            )
+            if args.workers > 1
+            else None
+        )
+        try:
+            for name in [c for c in args.cases.split(",") if c]:
+                print(f"== case {name}", flush=True)
+                report["cases"].append(cases[name](args, executor))
+                save()
+        finally:
+            if executor is not None:
+                executor.shutdown()
+        print(f"wrote {out}")
 
 
 if __name__ == "__main__":

@@ -4,9 +4,10 @@ Matrices ``[[A + shift E, J^T], [J, 0]]`` of Oseen linearizations: the external 
 model at nu = 1e-3 (5,812 velocities) and our own Taylor-Hood model (``fem``) at the
 requested mesh levels, linearized about the steady state.
 
-Direct backends (one BLAS thread, each measured in a child process with a time limit):
-first factorization, refactorization at a second shift with the same pattern, solve
-per right-hand side (6 columns, as for 6 sensors), first transposed solve, memory
+Direct backends (each measured in a forked child process with a time limit and the
+``--threads`` BLAS threads of the run): first factorization, refactorization at a
+second shift with the same pattern, solve per right-hand side (6 columns, as for 6
+sensors), first transposed solve, memory
 (peak resident set increase of the child, and PARDISO's own count), accuracy.
 The Krylov backend: GMRES iterations versus shift and mesh size with the LSC and PCD
 Schur approximations, and the error against a direct solve.
@@ -32,13 +33,13 @@ import scipy.sparse as sp
 from skfem import BilinearForm, asm
 from skfem.helpers import dot, grad, mul
 
+from benchmarks._threads import add_threads_argument, limit_threads
 from lowrank.linsolve import (
     ConvergenceError,
     Krylov,
     Pardiso,
     ShiftedSolver,
     SuperLU,
-    _one_blas_thread,
     available_backends,
 )
 
@@ -290,20 +291,19 @@ def _umfpack(problem):
         )
 
     base = _rss_mb()
-    with _one_blas_thread():
-        start = time.perf_counter()
-        K = spmatrix(K0 + SHIFT * K1)
-        symbolic = umfpack.symbolic(K)
-        umfpack.numeric(K, symbolic)
-        t_first = time.perf_counter() - start
-        start = time.perf_counter()
-        K2 = spmatrix(K0 + SHIFT2 * K1)
-        numeric = umfpack.numeric(K2, symbolic)
-        t_refactor = time.perf_counter() - start
-        B = kvxopt.matrix(X.astype(complex))
-        _, t_solve = _timed(umfpack.solve, K2, numeric, B)
-        BT = kvxopt.matrix(X.astype(complex))
-        _, t_trans = _timed(lambda: umfpack.solve(K2, numeric, BT, trans="T"))
+    start = time.perf_counter()
+    K = spmatrix(K0 + SHIFT * K1)
+    symbolic = umfpack.symbolic(K)
+    umfpack.numeric(K, symbolic)
+    t_first = time.perf_counter() - start
+    start = time.perf_counter()
+    K2 = spmatrix(K0 + SHIFT2 * K1)
+    numeric = umfpack.numeric(K2, symbolic)
+    t_refactor = time.perf_counter() - start
+    B = kvxopt.matrix(X.astype(complex))
+    _, t_solve = _timed(umfpack.solve, K2, numeric, B)
+    BT = kvxopt.matrix(X.astype(complex))
+    _, t_trans = _timed(lambda: umfpack.solve(K2, numeric, BT, trans="T"))
     Kd = K0 + SHIFT2 * K1
     return {
         "first_factorization_s": t_first,
@@ -514,61 +514,63 @@ def main(argv=None):
     parser.add_argument("--skip-direct", action="store_true")
     parser.add_argument("--skip-krylov", action="store_true")
     parser.add_argument("--out", default="results/linsolve.json")
+    add_threads_argument(parser)
     args = parser.parse_args(argv)
-
-    problems = []
-    for model in args.models:
-        if model == "external":
-            problems.append(("external", lambda: external_problem()))
-        elif model == "channel":
-            problems += [("channel", lambda r=r: channel_problem(r)) for r in (3, 4, 5)]
-        else:
-            problems += [
-                ("cylinder", lambda lev=lev: cylinder_problem(lev)) for lev in args.levels
-            ]
-    results = {
-        "shift": str(SHIFT),
-        "shift2": str(SHIFT2),
-        "columns": COLUMNS,
-        "blas_threads": 1,
-        "direct": [],
-        "krylov": [],
-    }
-    print("BLAS threads limited to 1 around factorizations and solves")
-    for _, build in [] if args.skip_direct else problems:
-        problem, t_build = _timed(build)
-        print(
-            f"{problem.name}: {problem.unknowns} unknowns (built in {t_build:.1f} s)", flush=True
-        )
-        if not args.skip_direct:
-            rows = measure_direct(problem, timeout=args.timeout)
-            for r in rows:
-                r["model"] = problem.name
-            _print_direct(rows)
-            results["direct"] += rows
-            _write(results, args.out)
-    if not args.skip_krylov:
-        kproblems = [external_problem()] if "external" in args.models else []
-        if "cylinder" in args.models:
-            kproblems += [cylinder_problem(lev) for lev in args.krylov_levels]
-        if "channel" in args.models:
-            kproblems += [channel_problem(r) for r in (3, 4, 5)]
-        for problem in kproblems:
-            print(f"Krylov on {problem.name} ({problem.unknowns} unknowns)", flush=True)
-            combos = [("lsc", "ilu")] if "lsc" in args.schur else []
-            if problem.Mp is not None:
-                combos += [(schur, "ilu") for schur in ("pcd", "al") if schur in args.schur]
-            if problem.unknowns < 10_000 and "lsc" in args.schur:
-                combos.append(("lsc", "amg"))
-            for schur, velocity in combos:
-                rows = measure_krylov(
-                    problem, schur=schur, velocity=velocity, shifts=args.krylov_shifts
-                )
+    with limit_threads(args.threads):
+        problems = []
+        for model in args.models:
+            if model == "external":
+                problems.append(("external", lambda: external_problem()))
+            elif model == "channel":
+                problems += [("channel", lambda r=r: channel_problem(r)) for r in (3, 4, 5)]
+            else:
+                problems += [
+                    ("cylinder", lambda lev=lev: cylinder_problem(lev)) for lev in args.levels
+                ]
+        results = {
+            "shift": str(SHIFT),
+            "shift2": str(SHIFT2),
+            "columns": COLUMNS,
+            "blas_threads": args.threads,
+            "direct": [],
+            "krylov": [],
+        }
+        print(f"BLAS threads limited to {args.threads}")
+        for _, build in [] if args.skip_direct else problems:
+            problem, t_build = _timed(build)
+            print(
+                f"{problem.name}: {problem.unknowns} unknowns (built in {t_build:.1f} s)",
+                flush=True,
+            )
+            if not args.skip_direct:
+                rows = measure_direct(problem, timeout=args.timeout)
                 for r in rows:
                     r["model"] = problem.name
-                    results["krylov"].append(r)
+                _print_direct(rows)
+                results["direct"] += rows
                 _write(results, args.out)
-    _write(results, args.out)
+        if not args.skip_krylov:
+            kproblems = [external_problem()] if "external" in args.models else []
+            if "cylinder" in args.models:
+                kproblems += [cylinder_problem(lev) for lev in args.krylov_levels]
+            if "channel" in args.models:
+                kproblems += [channel_problem(r) for r in (3, 4, 5)]
+            for problem in kproblems:
+                print(f"Krylov on {problem.name} ({problem.unknowns} unknowns)", flush=True)
+                combos = [("lsc", "ilu")] if "lsc" in args.schur else []
+                if problem.Mp is not None:
+                    combos += [(schur, "ilu") for schur in ("pcd", "al") if schur in args.schur]
+                if problem.unknowns < 10_000 and "lsc" in args.schur:
+                    combos.append(("lsc", "amg"))
+                for schur, velocity in combos:
+                    rows = measure_krylov(
+                        problem, schur=schur, velocity=velocity, shifts=args.krylov_shifts
+                    )
+                    for r in rows:
+                        r["model"] = problem.name
+                        results["krylov"].append(r)
+                    _write(results, args.out)
+        _write(results, args.out)
 
 
 if __name__ == "__main__":

@@ -10,7 +10,7 @@ backend the JSON record holds the RADI steps, the sparse factorizations (rejecte
 included), the CPU seconds (``time.process_time``, pencil set-up and RADI), the relative
 residual recomputed from the factor by :func:`lowrank.riccati_residual`, and the method
 the shifted solves ended on (``"pardiso, complete order"`` when PARDISO's first order
-did not suit the matrix).  BLAS runs with ``--blas-threads`` threads (default one).
+did not suit the matrix).  BLAS runs with ``--threads`` threads (default 1).
 
 Usage::
 
@@ -26,8 +26,8 @@ import time
 from pathlib import Path
 
 import numpy as np
-from threadpoolctl import threadpool_limits
 
+from benchmarks._threads import add_threads_argument, limit_threads
 from benchmarks.models import mac_stokes
 from lowrank import ConvergenceError, SaddlePointPencil, radi, riccati_residual
 from lowrank.linsolve import available_backends
@@ -71,8 +71,8 @@ def main(argv=None):
         default=[name for name in available_backends() if name != "krylov"],
         choices=available_backends(),
     )
-    parser.add_argument("--blas-threads", type=int, default=1)
     parser.add_argument("--out", type=Path, default=Path("results/mac_stokes_radi.json"))
+    add_threads_argument(parser)
     args = parser.parse_args(argv)
 
     E, A, J, B, C = mac_stokes(args.cells)
@@ -86,7 +86,7 @@ def main(argv=None):
         "nu": 1.0,
         "tol": args.tol,
         "trans": True,
-        "blas_threads": args.blas_threads,
+        "blas_threads": args.threads,
         "machine": f"{platform.machine()}, {platform.processor() or 'unknown cpu'}",
         "runs": [],
     }
@@ -95,7 +95,7 @@ def main(argv=None):
         f"pressures, m = {B.shape[1]}, p = {C.shape[0]}",
         flush=True,
     )
-    with threadpool_limits(args.blas_threads):
+    with limit_threads(args.threads):
         for backend in args.backends:
             record = run(E, A, J, B, C, backend, args.tol)
             summary["runs"].append(record)

@@ -22,11 +22,11 @@ the residual actually reached and the ratios of times and residuals.
 
 PyM.E.S.S. 1.0 only installs on CPython <= 3.10 with numpy 1.26 and scipy < 1.12: it runs
 in its own venv (``python -m benchmarks.peers --setup`` creates it under
-``$WAKECONTROL_CACHE/venvs/pymess``) as a subprocess with OPENBLAS_NUM_THREADS=1, and the
-matrices go through .npz files.  pyMOR 2026.1 does not conflict with our numpy/scipy and
+``$WAKECONTROL_CACHE/venvs/pymess``) as a subprocess, and the matrices go through .npz
+files.  pyMOR 2026.1 does not conflict with our numpy/scipy and
 is imported in-process (``--setup`` pip-installs it if missing).  A peer that is not
-installed is reported and skipped.  Our solvers and pyMOR run under
-``threadpool_limits(1)``, like the PyM.E.S.S. subprocess.
+installed is reported and skipped.  Every solver runs with ``--threads`` BLAS threads
+(default 1), the PyM.E.S.S. subprocess through the environment variables it inherits.
 """
 
 from __future__ import annotations
@@ -45,7 +45,8 @@ from pathlib import Path
 
 import numpy as np
 import scipy.sparse as sp
-from threadpoolctl import threadpool_limits
+
+from benchmarks._threads import add_threads_argument, limit_threads
 
 RUNNER = Path(__file__).resolve().parent / "_peers" / "pymess_runner.py"
 PYMESS_REQUIREMENTS = ["pymess==1.0.*", "numpy==1.26.*", "scipy<1.12"]
@@ -167,8 +168,7 @@ def run_ours(pencil, B, C, *, tol, method, label=None):
     solver = {"radi": radi, "newton_adi": newton_adi}[method]
     start, cpu = time.perf_counter(), time.process_time()
     factorizations = pencil.factorizations
-    with threadpool_limits(1):
-        result = solver(pencil, B, C, trans=True, tol=tol)
+    result = solver(pencil, B, C, trans=True, tol=tol)
     seconds = time.perf_counter() - start
     return {
         "solver": f"wakecontrol {method}" + (f", {label}" if label else ""),
@@ -195,8 +195,7 @@ def run_pymor_radi(A, E, B, C, *, tol):
     equation = RiccatiEquation.from_matrices(A, E, B, C, trans=True)
     solver = RADIRiccatiSolver(radi_tol=tol)
     start, cpu = time.perf_counter(), time.process_time()
-    with threadpool_limits(1):
-        Z = equation.solve_lr(solver=solver).to_numpy()
+    Z = equation.solve_lr(solver=solver).to_numpy()
     seconds = time.perf_counter() - start
     cpu = time.process_time() - cpu
     Z = Z if Z.shape[0] == A.shape[0] else Z.T
@@ -216,7 +215,7 @@ def _put_sparse(arrays, name, M):
 
 
 def run_pymess(python, *, kind, E, A, B, C, tol, J=None, K0=None, delta=-0.02, timeout=None):
-    """PyM.E.S.S. lrnm in its venv (subprocess, one BLAS thread); return a row.
+    """PyM.E.S.S. lrnm in its venv (subprocess, BLAS threads as in the environment); return a row.
 
     A run that takes longer than ``timeout`` seconds is stopped and gives a failed row
     (on the external model lrnm does not converge, see the README).
@@ -228,7 +227,6 @@ def run_pymess(python, *, kind, E, A, B, C, tol, J=None, K0=None, delta=-0.02, t
         _put_sparse(arrays, "J", J)
     if K0 is not None:
         arrays["K0"] = K0
-    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
     with tempfile.TemporaryDirectory() as tmp:
         inp, out = Path(tmp) / "in.npz", Path(tmp) / "out.npz"
         np.savez(inp, **arrays)
@@ -236,7 +234,6 @@ def run_pymess(python, *, kind, E, A, B, C, tol, J=None, K0=None, delta=-0.02, t
         try:
             proc = subprocess.run(
                 [python, str(RUNNER), str(inp), str(out)],
-                env=env,
                 capture_output=True,
                 text=True,
                 timeout=timeout,
@@ -314,8 +311,7 @@ def bench_external(*, tol, nu, pymess, timeout=None):
         # A is unstable: lrnm needs a stabilizing K0; give it the one our Newton-ADI starts
         # from (a RADI run to 1e-4), and time that separately.
         start, cpu = time.perf_counter(), time.process_time()
-        with threadpool_limits(1):
-            init = radi(SaddlePointPencil(ext.E, ext.A, ext.J), ext.B, ext.C, trans=True, tol=1e-4)
+        init = radi(SaddlePointPencil(ext.E, ext.A, ext.J), ext.B, ext.C, trans=True, tol=1e-4)
         k0_seconds, k0_cpu = time.perf_counter() - start, time.process_time() - cpu
         print("external: PyM.E.S.S. lrnm (DAE2) ...", flush=True)
         row = run_pymess(
@@ -425,8 +421,7 @@ def bench_small(*, tol, n0):
     rows.append(row)
     print("small: scipy.linalg.solve_continuous_are ...", flush=True)
     start, cpu = time.perf_counter(), time.process_time()
-    with threadpool_limits(1):
-        X = sla.solve_continuous_are(Ad, B, C.T @ C, np.eye(B.shape[1]))
+    X = sla.solve_continuous_are(Ad, B, C.T @ C, np.eye(B.shape[1]))
     seconds = time.perf_counter() - start
     rows.append(
         {
@@ -446,8 +441,7 @@ def bench_small(*, tol, n0):
     system = DescriptorSystem(SparsePencil(None, A), B, C)
     print("small: wakecontrol hinf_norm (sparse) ...", flush=True)
     start, cpu = time.perf_counter(), time.process_time()
-    with threadpool_limits(1):
-        ours = hinf_norm(system, rtol=1e-8)
+    ours = hinf_norm(system, rtol=1e-8)
     hinf_rows.append(
         {
             "solver": "wakecontrol hinf_norm (sparse)",
@@ -458,8 +452,7 @@ def bench_small(*, tol, n0):
         }
     )
     start, cpu = time.perf_counter(), time.process_time()
-    with threadpool_limits(1):
-        dense = dense_hinf_norm(Ad, B, C)
+    dense = dense_hinf_norm(Ad, B, C)
     hinf_rows.append(
         {
             "solver": "wakecontrol dense_hinf_norm",
@@ -476,10 +469,9 @@ def bench_small(*, tol, n0):
 
         n, m, p = Ad.shape[0], B.shape[1], C.shape[0]
         start, cpu = time.perf_counter(), time.process_time()
-        with threadpool_limits(1):
-            gpeak, fpeak = slycot.ab13dd(
-                "C", "I", "N", "Z", n, m, p, Ad, np.eye(n), B, C, np.zeros((p, m))
-            )
+        gpeak, fpeak = slycot.ab13dd(
+            "C", "I", "N", "Z", n, m, p, Ad, np.eye(n), B, C, np.zeros((p, m))
+        )
         hinf_rows.append(
             {
                 "solver": "SLICOT AB13DD (slycot)",
@@ -547,6 +539,7 @@ def main(argv=None):
     )
     parser.add_argument("--out", default="results/peers.json")
     parser.add_argument("-v", "--verbose", action="store_true", help="log every iteration")
+    add_threads_argument(parser)
     args = parser.parse_args(argv)
     logging.basicConfig(
         level=logging.INFO if args.verbose else logging.WARNING,
@@ -554,43 +547,44 @@ def main(argv=None):
     )
     if args.verbose:
         logging.getLogger("pymor").setLevel(logging.WARNING)
-    if args.setup:
-        setup()
-        return
-    if args.table:
-        print(markdown_table(json.loads(Path(args.table).read_text())))
-        return
-    pymess = pymess_python()
-    print(
-        f"PyM.E.S.S.: {pymess or 'not installed'}; pyMOR: "
-        f"{'available' if have_pymor() else 'not installed'}; BLAS threads: 1"
-    )
-    results = {"tol": args.tol, "equation": "LQG control (trans=True, beta=1)", "problems": []}
-    _warm_up()
-    for problem in args.problems:
-        if problem == "external":
-            res = bench_external(
-                tol=args.tol, nu=args.nu, pymess=pymess, timeout=args.peer_timeout
-            )
-        elif problem == "fdm":
-            res = bench_fdm(tol=args.tol, n0=args.n0, pymess=pymess, timeout=args.peer_timeout)
-        else:
-            res = bench_small(tol=args.tol, n0=args.n0_small)
-        results["problems"].append(res)
-        print(f"{problem}: n = {res['n']}, m = {res['m']}, p = {res['p']}")
-        ok = [r for r in res["rows"] if r.get("ok", True)]
-        ref = next((r for r in ok if r["solver"].startswith("wakecontrol radi")), None)
-        for row in res["rows"]:
-            _print_row(row, ref)
-        for row in res.get("hinf", []):
-            print(
-                f"  {row['solver']:<44} {row['cpu_seconds']:8.2f} s CPU  H-inf norm "
-                f"{row['norm']:.10g} at w = {row['peak_frequency']:.6g}"
-            )
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps(results, indent=2, default=float))
-    print(markdown_table(results))
-    print(f"wrote {args.out}")
+    with limit_threads(args.threads):
+        if args.setup:
+            setup()
+            return
+        if args.table:
+            print(markdown_table(json.loads(Path(args.table).read_text())))
+            return
+        pymess = pymess_python()
+        print(
+            f"PyM.E.S.S.: {pymess or 'not installed'}; pyMOR: "
+            f"{'available' if have_pymor() else 'not installed'}; BLAS threads: {args.threads}"
+        )
+        results = {"tol": args.tol, "equation": "LQG control (trans=True, beta=1)", "problems": []}
+        _warm_up()
+        for problem in args.problems:
+            if problem == "external":
+                res = bench_external(
+                    tol=args.tol, nu=args.nu, pymess=pymess, timeout=args.peer_timeout
+                )
+            elif problem == "fdm":
+                res = bench_fdm(tol=args.tol, n0=args.n0, pymess=pymess, timeout=args.peer_timeout)
+            else:
+                res = bench_small(tol=args.tol, n0=args.n0_small)
+            results["problems"].append(res)
+            print(f"{problem}: n = {res['n']}, m = {res['m']}, p = {res['p']}")
+            ok = [r for r in res["rows"] if r.get("ok", True)]
+            ref = next((r for r in ok if r["solver"].startswith("wakecontrol radi")), None)
+            for row in res["rows"]:
+                _print_row(row, ref)
+            for row in res.get("hinf", []):
+                print(
+                    f"  {row['solver']:<44} {row['cpu_seconds']:8.2f} s CPU  H-inf norm "
+                    f"{row['norm']:.10g} at w = {row['peak_frequency']:.6g}"
+                )
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(json.dumps(results, indent=2, default=float))
+        print(markdown_table(results))
+        print(f"wrote {args.out}")
 
 
 if __name__ == "__main__":

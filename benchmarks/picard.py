@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 import fem
+from benchmarks._threads import add_threads_argument, limit_threads
 
 #: The paper's Table 1, column 2 (its own mesh, 19,500 velocity unknowns).
 PAPER = {3: 0.094, 5: 0.030, 6: 0.018, 7: 0.011, 8: 0.006, 10: 0.002}
@@ -47,81 +48,82 @@ def main(argv=None):
     parser.add_argument("--out", default="results/picard.json")
     parser.add_argument("--cache", action="store_true", help="use the on-disk caches")
     parser.add_argument("--eigenvalues", action="store_true")
+    add_threads_argument(parser)
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
-
-    params = fem.FlowParameters()
-    print(
-        f"cylinder wake level {args.level}: nu = {params.nu}, U_max = {params.U_max}, "
-        f"Re = {params.reynolds(reference='peak'):g} (peak), "
-        f"{params.reynolds(reference='mean'):.1f} (mean)",
-        flush=True,
-    )
-    start = time.perf_counter()
-    model = fem.cylinder_wake(args.level, params, cache=args.cache)
-    print(
-        f"n_v = {model.n_v}, n_p = {model.n_p}; mesh {model.timings['mesh']:.2f} s, "
-        f"assembly {model.timings['assembly']:.2f} s",
-        flush=True,
-    )
-    t_jit = time.perf_counter()
-    model.convection(np.zeros(model.n_v))
-    t_jit = time.perf_counter() - t_jit
-    states = model.steady_states(picard_steps=args.steps, cache=args.cache)
-    total = time.perf_counter() - start
-    timings = {
-        **model.timings,
-        "numba_load": t_jit,
-        **states.timings,
-        "total": total,
-        **convection_time(model, states.v_inf),
-    }
-
-    print(f"{'l':>3} {'rel_err':>10} {'paper':>7}")
-    rows = []
-    for step, err in enumerate(states.rel_err):
-        paper = PAPER.get(step)
-        rows.append({"l": step, "rel_err": float(err), "paper": paper})
-        print(f"{step:>3} {err:>10.4f} {'' if paper is None else f'{paper:.3f}':>7}")
-    print(
-        "Newton: relative updates "
-        + " ".join(f"{u:.1e}" for u in states.newton_updates)
-        + f"; final residual {states.newton_residuals[-1]:.2e}"
-    )
-    print("timings (s): " + ", ".join(f"{k} {v:.3f}" for k, v in timings.items()))
-    print(
-        f"mesh + assembly + Stokes + {args.steps} Picard + Newton: {total:.2f} s "
-        f"(target < 30 s); one convection assembly {timings['convection']:.4f} s "
-        f"(target < 0.2 s)"
-    )
-    result = {
-        "level": args.level,
-        "n_v": model.n_v,
-        "n_p": model.n_p,
-        "nu": params.nu,
-        "U_max": params.U_max,
-        "rows": rows,
-        "newton_residual": float(states.newton_residuals[-1]),
-        "newton_updates": [float(u) for u in states.newton_updates],
-        "timings": timings,
-    }
-    if args.eigenvalues:
-        from lowrank.eigs import rightmost_eigenvalues
-
-        t0 = time.perf_counter()
-        pencil = model.linearize(states.v_inf).pencil()
-        eig = rightmost_eigenvalues(pencil, k=6, shifts=(0.5, 0.5 + 11j))
-        timings["eigenvalues"] = time.perf_counter() - t0
+    with limit_threads(args.threads):
+        params = fem.FlowParameters()
         print(
-            "rightmost eigenvalues at v_inf: "
-            + ", ".join(f"{lam.real:.4f}{lam.imag:+.4f}i" for lam in eig.eigenvalues)
-            + f" (max residual {eig.residuals.max():.1e}, {timings['eigenvalues']:.1f} s)"
+            f"cylinder wake level {args.level}: nu = {params.nu}, U_max = {params.U_max}, "
+            f"Re = {params.reynolds(reference='peak'):g} (peak), "
+            f"{params.reynolds(reference='mean'):.1f} (mean)",
+            flush=True,
         )
-        result["eigenvalues"] = [[float(lam.real), float(lam.imag)] for lam in eig.eigenvalues]
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=2))
-    print(f"wrote {out}")
+        start = time.perf_counter()
+        model = fem.cylinder_wake(args.level, params, cache=args.cache)
+        print(
+            f"n_v = {model.n_v}, n_p = {model.n_p}; mesh {model.timings['mesh']:.2f} s, "
+            f"assembly {model.timings['assembly']:.2f} s",
+            flush=True,
+        )
+        t_jit = time.perf_counter()
+        model.convection(np.zeros(model.n_v))
+        t_jit = time.perf_counter() - t_jit
+        states = model.steady_states(picard_steps=args.steps, cache=args.cache)
+        total = time.perf_counter() - start
+        timings = {
+            **model.timings,
+            "numba_load": t_jit,
+            **states.timings,
+            "total": total,
+            **convection_time(model, states.v_inf),
+        }
+
+        print(f"{'l':>3} {'rel_err':>10} {'paper':>7}")
+        rows = []
+        for step, err in enumerate(states.rel_err):
+            paper = PAPER.get(step)
+            rows.append({"l": step, "rel_err": float(err), "paper": paper})
+            print(f"{step:>3} {err:>10.4f} {'' if paper is None else f'{paper:.3f}':>7}")
+        print(
+            "Newton: relative updates "
+            + " ".join(f"{u:.1e}" for u in states.newton_updates)
+            + f"; final residual {states.newton_residuals[-1]:.2e}"
+        )
+        print("timings (s): " + ", ".join(f"{k} {v:.3f}" for k, v in timings.items()))
+        print(
+            f"mesh + assembly + Stokes + {args.steps} Picard + Newton: {total:.2f} s "
+            f"(target < 30 s); one convection assembly {timings['convection']:.4f} s "
+            f"(target < 0.2 s)"
+        )
+        result = {
+            "level": args.level,
+            "n_v": model.n_v,
+            "n_p": model.n_p,
+            "nu": params.nu,
+            "U_max": params.U_max,
+            "rows": rows,
+            "newton_residual": float(states.newton_residuals[-1]),
+            "newton_updates": [float(u) for u in states.newton_updates],
+            "timings": timings,
+        }
+        if args.eigenvalues:
+            from lowrank.eigs import rightmost_eigenvalues
+
+            t0 = time.perf_counter()
+            pencil = model.linearize(states.v_inf).pencil()
+            eig = rightmost_eigenvalues(pencil, k=6, shifts=(0.5, 0.5 + 11j))
+            timings["eigenvalues"] = time.perf_counter() - t0
+            print(
+                "rightmost eigenvalues at v_inf: "
+                + ", ".join(f"{lam.real:.4f}{lam.imag:+.4f}i" for lam in eig.eigenvalues)
+                + f" (max residual {eig.residuals.max():.1e}, {timings['eigenvalues']:.1f} s)"
+            )
+            result["eigenvalues"] = [[float(lam.real), float(lam.imag)] for lam in eig.eigenvalues]
+        out = Path(args.out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(result, indent=2))
+        print(f"wrote {out}")
 
 
 if __name__ == "__main__":

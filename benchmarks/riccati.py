@@ -20,8 +20,8 @@ checked at the open-loop unstable eigenvalues (``closed_loop_rightmost``,
 ``stabilizing``): a small residual alone does not make a solution the stabilizing one.
 
 Every solve runs in a forked child process so that ``peak_mem_mb`` (the child's maximal
-resident set, which includes the model it inherits) is per solve; BLAS runs with one
-thread (FINDINGS.md: threaded BLAS inside sparse factorizations is 5-50x slower here).
+resident set, which includes the model it inherits) is per solve; BLAS runs with
+``--threads`` threads (default 1), inherited by the children.
 ``--model cylinder --level L`` does the same on our own Taylor-Hood model about its
 Newton steady state.
 """
@@ -37,8 +37,8 @@ import time
 from pathlib import Path
 
 import numpy as np
-from threadpoolctl import threadpool_limits
 
+from benchmarks._threads import add_threads_argument, limit_threads
 from fem.cache import check_writable
 from lowrank import (
     ConvergenceError,
@@ -74,23 +74,22 @@ def load_cylinder(level):
 def _solve(args):
     """Child process: build the pencil, solve one equation, return numbers and factor."""
     (E, A, J, B, C, method, beta, trans, tol, cache_size, check_shifts) = args
-    with threadpool_limits(1):
-        t0 = time.perf_counter()
-        # every shift is used once (RADI) or a few times in a row (ADI with SMW), so a
-        # small factorization cache saves memory at no cost
-        pencil = SaddlePointPencil(E, A, J, cache_size=cache_size)
-        setup = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        if method == "radi":
-            result = radi(pencil, B, C, beta=beta, trans=trans, tol=tol)
-        else:
-            result = newton_adi(pencil, B, C, beta=beta, trans=trans, tol=tol)
-        seconds = time.perf_counter() - t0
-        peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-        # the independent check (thin QR of n x (2 rank + p)) can need more memory than
-        # the solve itself: reported separately
-        rel = riccati_residual(pencil, result.Z, B, C, beta=beta, trans=trans)
-        rightmost = closed_loop_rightmost(pencil, B, C, result, check_shifts)
+    t0 = time.perf_counter()
+    # every shift is used once (RADI) or a few times in a row (ADI with SMW), so a
+    # small factorization cache saves memory at no cost
+    pencil = SaddlePointPencil(E, A, J, cache_size=cache_size)
+    setup = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    if method == "radi":
+        result = radi(pencil, B, C, beta=beta, trans=trans, tol=tol)
+    else:
+        result = newton_adi(pencil, B, C, beta=beta, trans=trans, tol=tol)
+    seconds = time.perf_counter() - t0
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    # the independent check (thin QR of n x (2 rank + p)) can need more memory than
+    # the solve itself: reported separately
+    rel = riccati_residual(pencil, result.Z, B, C, beta=beta, trans=trans)
+    rightmost = closed_loop_rightmost(pencil, B, C, result, check_shifts)
     peak_check = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     record = {
         "n": int(pencil.n),
@@ -156,6 +155,7 @@ def main(argv=None):
     )
     parser.add_argument("--cache-size", type=int, default=2, help="factorizations kept")
     parser.add_argument("--out", type=Path, default=None)
+    add_threads_argument(parser)
     args = parser.parse_args(argv)
     args.filter_tol = args.tol / 100 if args.filter_tol is None else args.filter_tol
     out = args.out or Path("results") / f"riccati_{args.model}.json"
@@ -163,104 +163,105 @@ def main(argv=None):
         check_writable(out.parent)
     except (OSError, ValueError) as err:
         parser.error(str(err))
-
-    t0 = time.perf_counter()
-    if args.model == "external":
-        E, A, J, B, C, info = load_external(args.nu)
-    else:
-        E, A, J, B, C, info = load_cylinder(args.level)
-    print(
-        f"model {args.model} {info}: n = {A.shape[0]}, n_p = {J.shape[0]}, "
-        f"m = {B.shape[1]}, p = {C.shape[0]} ({time.perf_counter() - t0:.1f} s)",
-        flush=True,
-    )
-    print("BLAS threads limited to 1 in the solves; each solve in its own process", flush=True)
-    ctx = mp.get_context("fork")
-    t0 = time.perf_counter()
-    with threadpool_limits(1):
+    with limit_threads(args.threads):
+        t0 = time.perf_counter()
+        if args.model == "external":
+            E, A, J, B, C, info = load_external(args.nu)
+        else:
+            E, A, J, B, C, info = load_cylinder(args.level)
+        print(
+            f"model {args.model} {info}: n = {A.shape[0]}, n_p = {J.shape[0]}, "
+            f"m = {B.shape[1]}, p = {C.shape[0]} ({time.perf_counter() - t0:.1f} s)",
+            flush=True,
+        )
+        print(f"BLAS threads limited to {args.threads}; each solve in its own process", flush=True)
+        ctx = mp.get_context("fork")
+        t0 = time.perf_counter()
         found = rightmost_eigenvalues(
             SaddlePointPencil(E, A, J), k=3, shifts=(0.0, 5j, 10j, 15j), return_eigenvectors=False
         )
-    unstable = [complex(lam) for lam in found.eigenvalues if lam.real > 0]
-    # next to (not on) the open-loop eigenvalues: the closed-loop solves go through the
-    # open-loop factorization, singular on them
-    check_shifts = (0.0, *(lam + 1.0 for lam in unstable))
-    print(
-        f"open-loop unstable eigenvalues {np.round(unstable, 4)} ({time.perf_counter() - t0:.1f}"
-        " s): each solution's closed loop is checked there",
-        flush=True,
-    )
+        unstable = [complex(lam) for lam in found.eigenvalues if lam.real > 0]
+        # next to (not on) the open-loop eigenvalues: the closed-loop solves go through the
+        # open-loop factorization, singular on them
+        check_shifts = (0.0, *(lam + 1.0 for lam in unstable))
+        print(
+            f"open-loop unstable eigenvalues {np.round(unstable, 4)} "
+            f"({time.perf_counter() - t0:.1f} s): each solution's closed loop is checked there",
+            flush=True,
+        )
 
-    records, factors = [], {}
-    summary = {
-        "model": args.model,
-        "info": info,
-        "tol": args.tol,
-        "filter_tol": args.filter_tol,
-        "open_loop_unstable": [[lam.real, lam.imag] for lam in unstable],
-        "equations": records,
-    }
+        records, factors = [], {}
+        summary = {
+            "model": args.model,
+            "info": info,
+            "tol": args.tol,
+            "filter_tol": args.filter_tol,
+            "open_loop_unstable": [[lam.real, lam.imag] for lam in unstable],
+            "equations": records,
+        }
 
-    def write():
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(json.dumps(summary, indent=2))
+        def write():
+            out.parent.mkdir(parents=True, exist_ok=True)
+            out.write_text(json.dumps(summary, indent=2))
 
-    def solve(name, beta, trans):
-        for method in args.methods:
-            tol = args.tol if trans else args.filter_tol
-            payload = (E, A, J, B, C, method, beta, trans, tol, args.cache_size, check_shifts)
-            try:
-                record, Z = run_one(ctx, payload)
-            except ConvergenceError as err:  # recorded, the other solves still run
-                records.append({"equation": name, "method": method, "error": str(err)})
-                print(f"{name:14s} {method:10s} FAILED: {err}", flush=True)
-                write()
-                continue
-            record = {"equation": name, "method": method, "beta": beta, **record}
-            records.append(record)
-            factors[name, method] = Z
-            print(
-                f"{name:14s} {method:10s} n={record['n']} rank={record['rank']:4d} "
-                f"it={record['iterations']:3d} fact={record['factorizations']:3d} "
-                f"res={record['rel_residual']:.2e} {record['seconds']:7.2f} s "
-                f"{record['peak_mem_mb']:7.0f} MB  closed loop "
-                f"{complex(*record['closed_loop_rightmost']):.4f}",
-                flush=True,
-            )
-            write()  # partial results survive an interrupted run
+        def solve(name, beta, trans):
+            for method in args.methods:
+                tol = args.tol if trans else args.filter_tol
+                payload = (E, A, J, B, C, method, beta, trans, tol, args.cache_size, check_shifts)
+                try:
+                    record, Z = run_one(ctx, payload)
+                except ConvergenceError as err:  # recorded, the other solves still run
+                    records.append({"equation": name, "method": method, "error": str(err)})
+                    print(f"{name:14s} {method:10s} FAILED: {err}", flush=True)
+                    write()
+                    continue
+                record = {"equation": name, "method": method, "beta": beta, **record}
+                records.append(record)
+                factors[name, method] = Z
+                print(
+                    f"{name:14s} {method:10s} n={record['n']} rank={record['rank']:4d} "
+                    f"it={record['iterations']:3d} fact={record['factorizations']:3d} "
+                    f"res={record['rel_residual']:.2e} {record['seconds']:7.2f} s "
+                    f"{record['peak_mem_mb']:7.0f} MB  closed loop "
+                    f"{complex(*record['closed_loop_rightmost']):.4f}",
+                    flush=True,
+                )
+                write()  # partial results survive an interrupted run
 
-    solve("lqg_control", 1.0, True)
-    solve("lqg_filter", 1.0, False)
-    solved = [m for m in args.methods if {("lqg_control", m), ("lqg_filter", m)} <= factors.keys()]
-    if not solved:
-        raise SystemExit("no method solved both LQG equations: no gamma for the H-inf pair")
-    ref = solved[0]
-    Zc, Zo = factors["lqg_control", ref], factors["lqg_filter", ref]
-    sigma = np.linalg.svd(Zc.T @ (E @ Zo), compute_uv=False)
-    gamma_mg = float(np.sqrt(1 + sigma[0] ** 2))
-    gamma = args.gamma_factor * gamma_mg
-    beta = 1 - gamma**-2
-    summary.update(gamma_mcfarlane_glover=gamma_mg, gamma=gamma, beta_hinf=beta)
-    print(
-        f"McFarlane-Glover gamma = {gamma_mg:.6g}; H-inf pair with gamma = {gamma:.6g}, "
-        f"beta = {beta:.6g}",
-        flush=True,
-    )
-    solve("hinf_control", beta, True)
-    solve("hinf_filter", beta, False)
+        solve("lqg_control", 1.0, True)
+        solve("lqg_filter", 1.0, False)
+        solved = [
+            m for m in args.methods if {("lqg_control", m), ("lqg_filter", m)} <= factors.keys()
+        ]
+        if not solved:
+            raise SystemExit("no method solved both LQG equations: no gamma for the H-inf pair")
+        ref = solved[0]
+        Zc, Zo = factors["lqg_control", ref], factors["lqg_filter", ref]
+        sigma = np.linalg.svd(Zc.T @ (E @ Zo), compute_uv=False)
+        gamma_mg = float(np.sqrt(1 + sigma[0] ** 2))
+        gamma = args.gamma_factor * gamma_mg
+        beta = 1 - gamma**-2
+        summary.update(gamma_mcfarlane_glover=gamma_mg, gamma=gamma, beta_hinf=beta)
+        print(
+            f"McFarlane-Glover gamma = {gamma_mg:.6g}; H-inf pair with gamma = {gamma:.6g}, "
+            f"beta = {beta:.6g}",
+            flush=True,
+        )
+        solve("hinf_control", beta, True)
+        solve("hinf_filter", beta, False)
 
-    agreement = {}
-    if len(args.methods) == 2:
-        for name in ("lqg_control", "lqg_filter", "hinf_control", "hinf_filter"):
-            if (name, "newton-adi") not in factors or (name, "radi") not in factors:
-                continue
-            d = factor_distance(factors[name, "newton-adi"], factors[name, "radi"])
-            agreement[name] = d
-            print(f"{name:14s} ||Zr Zr^T - Zn Zn^T||_F / ||Zr Zr^T||_F = {d:.2e}")
-    summary.update(radi_vs_newton=agreement, python=sys.version.split()[0])
-    write()
-    print(f"wrote {out}")
-    return summary
+        agreement = {}
+        if len(args.methods) == 2:
+            for name in ("lqg_control", "lqg_filter", "hinf_control", "hinf_filter"):
+                if (name, "newton-adi") not in factors or (name, "radi") not in factors:
+                    continue
+                d = factor_distance(factors[name, "newton-adi"], factors[name, "radi"])
+                agreement[name] = d
+                print(f"{name:14s} ||Zr Zr^T - Zn Zn^T||_F / ||Zr Zr^T||_F = {d:.2e}")
+        summary.update(radi_vs_newton=agreement, python=sys.version.split()[0])
+        write()
+        print(f"wrote {out}")
+        return summary
 
 
 if __name__ == "__main__":

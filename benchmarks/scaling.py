@@ -49,6 +49,7 @@ from queue import Empty
 import numpy as np
 
 import fem
+from benchmarks._threads import add_threads_argument, limit_threads, limit_worker_threads
 from fem.cache import Store, check_writable
 from fem.mesh import cylinder_mesh
 from lowrank.hinf import HinfResult, hinf_norm
@@ -264,7 +265,8 @@ def run_level(level, *, ell, picard, gamma_factor, with_gamma, backend, tol, max
     return record
 
 
-def _child(queue, level, kwargs):
+def _child(queue, level, kwargs, threads):
+    limit_worker_threads(threads)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", datefmt="%H:%M:%S")
     for name in ("skfem", "lowrank", "fem"):
         logging.getLogger(name).setLevel(logging.WARNING)
@@ -351,6 +353,7 @@ def main(argv=None):
     parser.add_argument(
         "--force", action="store_true", help="recompute the --levels already in --out"
     )
+    add_threads_argument(parser)
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", datefmt="%H:%M:%S")
     signal.signal(signal.SIGTERM, _exit_on_sigterm)
@@ -369,69 +372,73 @@ def main(argv=None):
         done = {r["level"]: r for r in data["levels"]}
     except (ValueError, LookupError, TypeError) as err:
         parser.error(f"{args.out} is not a scaling result ({err}): move it or pick another --out")
-    kwargs = {
-        "ell": args.ell,
-        "picard": args.picard,
-        "gamma_factor": args.gamma_factor,
-        "with_gamma": args.gamma,
-        "tol": args.tol,
-        "maxiter": args.maxiter,
-    }
-    # spawn: a forked child inherits the parent's MKL/OpenMP thread state, which crashed
-    # it silently when the parent had factorized before (seen under pytest)
-    context = mp.get_context("spawn")
-    for level in args.levels:
-        if "stages" in done.get(level, {}) and not args.force:
-            logger.info("level %d: in %s already (--force recomputes)", level, args.out)
-            continue
-        n_v = _velocities(level)
-        backend, estimate = choose_backend(
-            n_v, args.memory_gb, args.backend, pairs=2 if args.gamma else 1
-        )
-        if backend is False:
-            logger.warning(
-                "level %d skipped: about %.1f GB estimated for n_v = %d, above --memory-gb %.1f",
-                level,
-                estimate,
-                n_v,
-                args.memory_gb,
+    with limit_threads(args.threads):
+        kwargs = {
+            "ell": args.ell,
+            "picard": args.picard,
+            "gamma_factor": args.gamma_factor,
+            "with_gamma": args.gamma,
+            "tol": args.tol,
+            "maxiter": args.maxiter,
+        }
+        # spawn: a forked child inherits the parent's MKL/OpenMP thread state, which crashed
+        # it silently when the parent had factorized before (seen under pytest)
+        context = mp.get_context("spawn")
+        for level in args.levels:
+            if "stages" in done.get(level, {}) and not args.force:
+                logger.info("level %d: in %s already (--force recomputes)", level, args.out)
+                continue
+            n_v = _velocities(level)
+            backend, estimate = choose_backend(
+                n_v, args.memory_gb, args.backend, pairs=2 if args.gamma else 1
             )
-            done[level] = {"level": level, "skipped": f"estimated {estimate:.1f} GB"}
-            continue
-        logger.info(
-            "level %d: n_v = %d, %s solves, about %.1f GB estimated",
-            level,
-            n_v,
-            backend or "direct (pardiso)",
-            estimate,
-        )
-        queue = context.Queue()
-        child = context.Process(target=_child, args=(queue, level, {**kwargs, "backend": backend}))
-        child.start()
-        try:
-            status, value = _wait(child, queue)
-        finally:  # a stopped study (Ctrl-C, SIGTERM) stops its level's process too
-            if child.is_alive():
-                child.terminate()
-        peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
-        if status == "ok":
-            value.update(estimated_gb=estimate, child_peak_mb_upper=peak)
-            done[level] = value
-        else:
-            logger.error("level %d failed: %s", level, value)
-            done[level] = {"level": level, "error": value}
+            if backend is False:
+                logger.warning(
+                    "level %d skipped: about %.1f GB estimated for n_v = %d, above "
+                    "--memory-gb %.1f",
+                    level,
+                    estimate,
+                    n_v,
+                    args.memory_gb,
+                )
+                done[level] = {"level": level, "skipped": f"estimated {estimate:.1f} GB"}
+                continue
+            logger.info(
+                "level %d: n_v = %d, %s solves, about %.1f GB estimated",
+                level,
+                n_v,
+                backend or "direct (pardiso)",
+                estimate,
+            )
+            queue = context.Queue()
+            child = context.Process(
+                target=_child, args=(queue, level, {**kwargs, "backend": backend}, args.threads)
+            )
+            child.start()
+            try:
+                status, value = _wait(child, queue)
+            finally:  # a stopped study (Ctrl-C, SIGTERM) stops its level's process too
+                if child.is_alive():
+                    child.terminate()
+            peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+            if status == "ok":
+                value.update(estimated_gb=estimate, child_peak_mb_upper=peak)
+                done[level] = value
+            else:
+                logger.error("level %d failed: %s", level, value)
+                done[level] = {"level": level, "error": value}
+            records = [done[k] for k in sorted(done)]
+            measured = [r for r in records if "stages" in r]
+            result = {"levels": records, "exponents": fit_exponents(measured), "options": kwargs}
+            args.out.parent.mkdir(parents=True, exist_ok=True)
+            args.out.write_text(json.dumps(result, indent=1))
+            if measured:
+                plot(measured, result["exponents"], args.png or args.out.with_suffix(".png"))
+
         records = [done[k] for k in sorted(done)]
         measured = [r for r in records if "stages" in r]
-        result = {"levels": records, "exponents": fit_exponents(measured), "options": kwargs}
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps(result, indent=1))
-        if measured:
-            plot(measured, result["exponents"], args.png or args.out.with_suffix(".png"))
-
-    records = [done[k] for k in sorted(done)]
-    measured = [r for r in records if "stages" in r]
-    exponents = fit_exponents(measured)
-    print(table(measured, exponents))
+        exponents = fit_exponents(measured)
+        print(table(measured, exponents))
 
 
 def _velocities(level):

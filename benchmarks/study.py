@@ -24,7 +24,8 @@ Kinds:
 reference='peak')``, so Re = 100 is the default model (``nu = 1e-3``).  The DFG
 benchmarks use the mean inflow ``2/3 U_max`` instead (their Re 100 is our Re 150).
 
-Every task runs in a worker with one BLAS thread (threadpoolctl) and with
+Every task runs with the BLAS threads of the study (``--threads``, default 1; the task
+sets them itself, so they hold on any executor) and with
 ``WAKECONTROL_CACHE`` set to the cache directory of the submitting process, so workers
 share meshes and cached results (on several machines that directory must be on a shared
 file system, or each node keeps its own cache).  Task functions are top-level and their
@@ -69,9 +70,8 @@ import traceback
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from threadpoolctl import threadpool_limits
-
 import fem
+from benchmarks._threads import add_threads_argument, check_threads, limit_threads
 
 logger = logging.getLogger("benchmarks.study")
 
@@ -192,7 +192,7 @@ def _cache_environment(cache):
             os.environ["WAKECONTROL_CACHE"] = old
 
 
-def run_task(task, cache=None):
+def run_task(task, cache=None, threads=1):
     """Run one task and return its table row; never raises for an error of the task.
 
     Parameters
@@ -200,6 +200,8 @@ def run_task(task, cache=None):
     task : Task
     cache : str, optional
         ``WAKECONTROL_CACHE`` for the duration of the task (unchanged if None).
+    threads : int, optional
+        BLAS threads for the duration of the task (`benchmarks._threads.limit_threads`).
 
     Returns
     -------
@@ -212,7 +214,7 @@ def run_task(task, cache=None):
     with _cache_environment(cache):
         start = time.perf_counter()
         try:
-            with threadpool_limits(1):  # FINDINGS.md: threaded BLAS is 5-50x slower here
+            with limit_threads(threads):
                 result = {"status": "ok", **_KINDS[task.kind](task)}
         except Exception as error:  # recorded in the table; the study goes on
             logger.debug("task %s failed:\n%s", task.key, traceback.format_exc())
@@ -272,13 +274,13 @@ def write_table(rows, path):
     tmp.replace(csv_path)
 
 
-def _outcomes(pending, executor, cache):
+def _outcomes(pending, executor, cache, threads):
     """Yield ``(task, row)`` as the tasks finish."""
     if executor is None:
         for task in pending:
-            yield task, run_task(task, cache)
+            yield task, run_task(task, cache, threads)
         return
-    futures = {executor.submit(run_task, task, cache): task for task in pending}
+    futures = {executor.submit(run_task, task, cache, threads): task for task in pending}
     for future in cf.as_completed(futures):
         task = futures[future]
         try:
@@ -294,7 +296,7 @@ def _outcomes(pending, executor, cache):
         yield task, row
 
 
-def run_study(tasks, *, executor=None, table=Path("results/study.json"), cache=None):
+def run_study(tasks, *, executor=None, table=Path("results/study.json"), cache=None, threads=1):
     """Run the tasks of a parameter study that ``table`` does not hold yet.
 
     Parameters
@@ -312,11 +314,14 @@ def run_study(tasks, *, executor=None, table=Path("results/study.json"), cache=N
     cache : str or path, optional
         Cache directory for the workers; defaults to this process's
         ``$WAKECONTROL_CACHE`` (if set).
+    threads : int, optional
+        BLAS threads of every task, wherever it runs.
 
     Returns
     -------
     StudyResult
     """
+    threads = check_threads(threads)
     tasks = list(dict.fromkeys(tasks))
     for task in tasks:
         if not isinstance(task, Task):
@@ -338,7 +343,7 @@ def run_study(tasks, *, executor=None, table=Path("results/study.json"), cache=N
         "this process" if executor is None else type(executor).__name__,
     )
     computed, failed = [], []
-    for count, (task, row) in enumerate(_outcomes(pending, executor, cache), start=1):
+    for count, (task, row) in enumerate(_outcomes(pending, executor, cache, threads), start=1):
         rows.pop(task.key, None)  # a retried failure moves to the end
         rows[task.key] = row
         write_table(list(rows.values()), table)
@@ -393,6 +398,7 @@ def main(argv=None):
     engine.add_argument("--workers", type=int, help="ProcessPoolExecutor with N processes")
     engine.add_argument("--dask-local", type=int, metavar="N", help="dask LocalCluster of N")
     engine.add_argument("--scheduler", help="dask scheduler address, e.g. tcp://host:8786")
+    add_threads_argument(parser)
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", datefmt="%H:%M:%S")
     for name in ("skfem", "lowrank", "fem", "benchmarks.table1"):
@@ -408,7 +414,7 @@ def main(argv=None):
     if args.workers is not None:
         context = multiprocessing.get_context("spawn")  # fresh interpreters, as dask's
         with cf.ProcessPoolExecutor(args.workers, mp_context=context) as executor:
-            result = run_study(tasks, executor=executor, table=args.table)
+            result = run_study(tasks, executor=executor, table=args.table, threads=args.threads)
     elif args.dask_local is not None or args.scheduler is not None:
         from distributed import Client, LocalCluster
 
@@ -425,13 +431,18 @@ def main(argv=None):
             client = Client(cluster)
         try:
             logger.info("dask: %s", client)
-            result = run_study(tasks, executor=client.get_executor(pure=False), table=args.table)
+            result = run_study(
+                tasks,
+                executor=client.get_executor(pure=False),
+                table=args.table,
+                threads=args.threads,
+            )
         finally:
             client.close()
             if args.scheduler is None:
                 cluster.close()
     else:
-        result = run_study(tasks, table=args.table)
+        result = run_study(tasks, table=args.table, threads=args.threads)
 
     print(
         f"{len(result.computed)} tasks run ({len(result.failed)} failed), "

@@ -19,7 +19,8 @@ model) and about the Newton steady state v_inf (the exact one).  Per l:
 
 Every row is cached on disk (keyed by level, flow parameters, l and tolerances), so a
 rerun or a crash loses nothing.  Rows are independent: ``--workers N`` computes N at a
-time in separate processes (one BLAS thread each; about 3-4 GB each at level 2).
+time in separate processes (``--threads`` BLAS threads each, default 1; about 3-4 GB
+each at level 2).
 
     python -m benchmarks.table1 [--level L] [--ells 3 5 6 7 8 10] [--out FILE.json]
                                 [--workers 2]
@@ -39,6 +40,7 @@ from pathlib import Path
 import numpy as np
 
 import fem
+from benchmarks._threads import add_threads_argument, limit_threads, limit_worker_threads
 from fem.cache import Store, check_writable, load, save
 from lowrank.hinf import hinf_norm
 from lowrank.results import RiccatiResult
@@ -229,6 +231,12 @@ def _configure_logging():
     logging.getLogger("lowrank.robust").setLevel(logging.INFO)
 
 
+def _start_worker(threads):
+    """Initializer of the row workers: progress lines and the run's BLAS threads."""
+    _configure_logging()
+    limit_worker_threads(threads)
+
+
 def _row_in_worker(level, l, options, picard_steps, refresh):
     """`cached_row` in a worker process: model and steady states from the disk cache."""
     model = fem.cylinder_wake(level=level)
@@ -268,6 +276,7 @@ def main(argv=None):
     )
     parser.add_argument("--no-cache", action="store_true", help="recompute cached rows")
     parser.add_argument("--workers", type=int, default=2, help="rows computed at a time")
+    add_threads_argument(parser)
     args = parser.parse_args(argv)
     _configure_logging()
     if args.gamma_factor <= 1:
@@ -278,59 +287,64 @@ def main(argv=None):
         check_writable(args.out.parent)
     except (OSError, ValueError) as err:
         parser.error(str(err))
-
-    start = time.perf_counter()
-    model = fem.cylinder_wake(level=args.level)
-    picard_steps = max(10, max(args.ells))
-    states = model.steady_states(picard_steps=picard_steps)
-    timings = {"model_and_steady_states": time.perf_counter() - start}
-    logger.info(
-        "level %d: n_v = %d, n_p = %d, steady states in %.1f s",
-        model.level,
-        model.n_v,
-        model.n_p,
-        timings["model_and_steady_states"],
-    )
-    for l in args.ells:
-        if not 0 <= l <= picard_steps:
-            parser.error(f"l = {l} is not a computed Picard iterate (0..{picard_steps})")
-
-    options = {**OPTIONS, "gamma_factor": args.gamma_factor}
-    rows = {}
-    if args.workers == 1:
-        for l in args.ells:
-            t = time.perf_counter()
-            rows[l] = cached_row(model, l, options, states=states, refresh=args.no_cache)
-            timings[f"l={l}"] = time.perf_counter() - t
-    else:
-        # spawn: forked workers inherit the MKL thread state of a parent that factorized
-        pool = cf.ProcessPoolExecutor(
-            args.workers, mp_context=mp.get_context("spawn"), initializer=_configure_logging
+    with limit_threads(args.threads):
+        start = time.perf_counter()
+        model = fem.cylinder_wake(level=args.level)
+        picard_steps = max(10, max(args.ells))
+        states = model.steady_states(picard_steps=picard_steps)
+        timings = {"model_and_steady_states": time.perf_counter() - start}
+        logger.info(
+            "level %d: n_v = %d, n_p = %d, steady states in %.1f s",
+            model.level,
+            model.n_v,
+            model.n_p,
+            timings["model_and_steady_states"],
         )
-        with pool:
-            jobs = {
-                pool.submit(_row_in_worker, args.level, l, options, picard_steps, args.no_cache): l
-                for l in args.ells
-            }
-            for job in cf.as_completed(jobs):
-                l = jobs[job]
-                rows[l], timings[f"l={l}"] = job.result()
-                logger.info("l = %d: row done", l)
-    rows = [rows[l] for l in args.ells]
+        for l in args.ells:
+            if not 0 <= l <= picard_steps:
+                parser.error(f"l = {l} is not a computed Picard iterate (0..{picard_steps})")
 
-    timings["total"] = time.perf_counter() - start
-    print(markdown(rows))
-    result = {
-        "level": model.level,
-        "n_v": model.n_v,
-        "n_p": model.n_p,
-        "rows": rows,
-        "options": options,
-        "timings": timings,
-    }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=1))
-    print(f"wrote {args.out}; total {timings['total']:.1f} s")
+        options = {**OPTIONS, "gamma_factor": args.gamma_factor}
+        rows = {}
+        if args.workers == 1:
+            for l in args.ells:
+                t = time.perf_counter()
+                rows[l] = cached_row(model, l, options, states=states, refresh=args.no_cache)
+                timings[f"l={l}"] = time.perf_counter() - t
+        else:
+            # spawn: forked workers inherit the MKL thread state of a parent that factorized
+            pool = cf.ProcessPoolExecutor(
+                args.workers,
+                mp_context=mp.get_context("spawn"),
+                initializer=_start_worker,
+                initargs=(args.threads,),
+            )
+            with pool:
+                jobs = {
+                    pool.submit(
+                        _row_in_worker, args.level, l, options, picard_steps, args.no_cache
+                    ): l
+                    for l in args.ells
+                }
+                for job in cf.as_completed(jobs):
+                    l = jobs[job]
+                    rows[l], timings[f"l={l}"] = job.result()
+                    logger.info("l = %d: row done", l)
+        rows = [rows[l] for l in args.ells]
+
+        timings["total"] = time.perf_counter() - start
+        print(markdown(rows))
+        result = {
+            "level": model.level,
+            "n_v": model.n_v,
+            "n_p": model.n_p,
+            "rows": rows,
+            "options": options,
+            "timings": timings,
+        }
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps(result, indent=1))
+        print(f"wrote {args.out}; total {timings['total']:.1f} s")
 
 
 if __name__ == "__main__":

@@ -1,0 +1,93 @@
+"""BLAS threads of a benchmark run: ``--threads N`` (default 1), set in each ``main``.
+
+The libraries (:mod:`lowrank`, :mod:`fem`) run with whatever thread settings their
+caller made, and importing :mod:`benchmarks` changes none; a script's ``main`` sets
+them for its run.  One thread is the default because on 2 shared cores threaded BLAS
+made the sparse solves and the small dense kernels of the low-rank solvers (thin QR,
+Galerkin products) 5-50x slower: a thin QR of 4,966 x 60 took 0.20 s with two threads
+and 0.03 s with one on a busy machine.
+
+What a limit reaches:
+
+- OpenBLAS of NumPy and of SciPy in this process, through threadpoolctl (it works on
+  libraries already loaded).  OpenBLAS uses at most one thread per core.
+- Processes started inside it: ``OPENBLAS_NUM_THREADS``, ``OMP_NUM_THREADS`` and
+  ``MKL_NUM_THREADS`` are set, so a spawned child's BLAS loads with the limit (a forked
+  child inherits this process's state); pools also pass `limit_worker_threads` as their
+  initializer.
+- Not MKL inside py-mkl-pardiso: the binding (0.0.6) links MKL's sequential layer, so
+  PARDISO runs on one thread whatever the limit (``msglvl=1`` reports one OpenMP thread
+  with ``MKL_NUM_THREADS=2`` on two cores).
+- Not numba's parallel kernels (`lowrank._kernels`), which run with numba's own
+  thread count (``NUMBA_NUM_THREADS``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import os
+
+from threadpoolctl import threadpool_limits
+
+__all__ = ["add_threads_argument", "check_threads", "limit_threads", "limit_worker_threads"]
+
+HELP = (
+    "BLAS threads (default 1: on 2 shared cores threaded BLAS made the sparse solves 5-50x slower)"
+)
+VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def check_threads(threads):
+    """Return ``threads`` if it is an integer >= 1, else raise ValueError."""
+    if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
+        raise ValueError(f"the number of BLAS threads must be an integer >= 1, got {threads!r}")
+    return threads
+
+
+def _parse(text):
+    try:
+        return check_threads(int(text))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"--threads takes an integer >= 1, got {text!r}"
+        ) from None
+
+
+def add_threads_argument(parser):
+    """Add ``--threads N`` (default 1) to an `argparse.ArgumentParser`."""
+    parser.add_argument("--threads", type=_parse, default=1, metavar="N", help=HELP)
+
+
+@contextlib.contextmanager
+def limit_threads(threads):
+    """Run the block with ``threads`` BLAS threads; restore the previous settings after.
+
+    Parameters
+    ----------
+    threads : int
+        At least 1.
+
+    Raises
+    ------
+    ValueError
+        If ``threads`` is not an integer >= 1.
+    """
+    threads = check_threads(threads)
+    before = {name: os.environ.get(name) for name in VARIABLES}
+    os.environ.update(dict.fromkeys(VARIABLES, str(threads)))
+    try:
+        with threadpool_limits(threads, user_api="blas"):
+            yield
+    finally:
+        for name, value in before.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
+
+
+def limit_worker_threads(threads):
+    """Pool initializer: ``threads`` BLAS threads for the rest of the worker process."""
+    os.environ.update(dict.fromkeys(VARIABLES, str(check_threads(threads))))
+    threadpool_limits(threads, user_api="blas")  # not undone: the worker is ours
