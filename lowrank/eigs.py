@@ -24,7 +24,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse.linalg as spla
-from threadpoolctl import threadpool_limits
 
 from ._checks import check_count, check_tolerance
 
@@ -133,8 +132,7 @@ def rightmost_eigenvalues(
         sigma = sigma.real if sigma.imag == 0 else sigma
         op = _operator(pencil, sigma, trans)
         v0 = start.real if op.dtype == float else start.astype(complex)
-        with threadpool_limits(1):  # ARPACK's BLAS on loaded cores: 4x slower threaded
-            mu, X = spla.eigs(op, k=k, which="LM", ncv=ncv, tol=tol, maxiter=maxiter, v0=v0)
+        mu, X = spla.eigs(op, k=k, which="LM", ncv=ncv, tol=tol, maxiter=maxiter, v0=v0)
         finite = np.abs(mu) > 1e-14 * np.abs(mu).max()
         lam = sigma + 1.0 / mu[finite]
         logger.info(

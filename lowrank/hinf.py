@@ -25,7 +25,6 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.optimize as sopt
 import scipy.sparse.linalg as spla
-from threadpoolctl import threadpool_limits
 
 from ._checks import check_tolerance
 from .eigs import rightmost_eigenvalues
@@ -158,16 +157,11 @@ def _check_poles(poles, require_stable):
             )
 
 
-def _level_set(system, *, rtol, maxiter=50, require_stable=True, tests=()):
-    """Boyd-Balakrishnan / Bruinsma-Steinbuch on a `DenseSystem`; see `dense_hinf_norm`."""
-    # Small dense LAPACK calls: threads only add overhead on a loaded 2-core machine.
-    with threadpool_limits(1):
-        return _level_set_impl(
-            system, rtol=rtol, maxiter=maxiter, require_stable=require_stable, extra=tests
-        )
+def _level_set(system, *, rtol, maxiter=50, require_stable=True, extra=()):
+    """Boyd-Balakrishnan / Bruinsma-Steinbuch on a `DenseSystem`; see `dense_hinf_norm`.
 
-
-def _level_set_impl(system, *, rtol, maxiter, require_stable, extra):
+    ``extra`` are frequencies added to the test frequencies of the starting level.
+    """
     _check_poles(system.poles, require_stable)
     d_norm = np.linalg.norm(system.D, 2) if system.D.size else 0.0
     if system.n == 0 or system.m == 0 or system.p == 0:
@@ -400,8 +394,7 @@ def _peaks_above(reduced, level):
     maximum inside each is found by Brent's method (an interval reaching infinity is
     left out: there the feed-through dominates).
     """
-    with threadpool_limits(1):
-        edges = np.concatenate([[0.0], _imaginary_frequencies(reduced, level)[0]])
+    edges = np.concatenate([[0.0], _imaginary_frequencies(reduced, level)[0]])
     if edges.size < 2:
         return []
     mids = 0.5 * (edges[:-1] + edges[1:])
@@ -572,41 +565,6 @@ def hinf_norm(
     ValueError
         For bad options.
     """
-    # Everything dense here is small or tall-skinny: BLAS threads only spin on loaded cores.
-    with threadpool_limits(1):
-        return _hinf_norm(
-            G,
-            rtol=rtol,
-            frequencies=frequencies,
-            grid_points=grid_points,
-            pole_seeds=pole_seeds,
-            directions=directions,
-            maxiter=maxiter,
-            secondary_ratio=secondary_ratio,
-            polish_steps=polish_steps,
-            check_stability=check_stability,
-            executor=executor,
-            workers=workers,
-            warn=warn,
-        )
-
-
-def _hinf_norm(  # noqa: D103 (documented in hinf_norm)
-    G,
-    *,
-    rtol,
-    frequencies,
-    grid_points,
-    pole_seeds,
-    directions,
-    maxiter,
-    secondary_ratio,
-    polish_steps,
-    check_stability,
-    executor,
-    workers,
-    warn,
-):
     t0 = time.perf_counter()
     rtol = check_tolerance(rtol, "rtol")
     G = _as_sum(G)
@@ -696,7 +654,7 @@ def _hinf_norm(  # noqa: D103 (documented in hinf_norm)
             reduced,
             rtol=min(1e-2 * rtol, 1e-10),
             require_stable=False,
-            tests=np.array(list(samples)),
+            extra=np.array(list(samples)),
         )
         w_r, gamma_r = red.peak_frequency, red.norm
         if np.isfinite(w_r):

@@ -25,9 +25,9 @@ halves the residual, and raises ``LinAlgError`` if the backward error stays abov
 static pivoting).  A PARDISO factorization whose elimination order does not suit the
 matrix (perturbed pivots on our order, or a failed solve check) is redone in a safer
 order, then by SuperLU, and the solver keeps what worked (:class:`ShiftedSolver`), so
-the default backend solves wherever SuperLU does.  BLAS threads are limited to one
-around factorizations and solves (with two loaded cores, threaded BLAS inside sparse LU
-is 5-50x slower).
+the default backend solves wherever SuperLU does.  The solves run with the caller's
+BLAS threads (threadpoolctl or the environment); with two loaded cores, threaded BLAS
+inside sparse LU was 5-50x slower than one thread.
 """
 
 from __future__ import annotations
@@ -39,7 +39,6 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
-from threadpoolctl import ThreadpoolController
 
 from . import results
 
@@ -65,11 +64,6 @@ _REFINE_RESIDUAL = 1e-13  # so does |b - K x|_inf / |b|_inf above this
 _FAIL_ABOVE = 1e-10  # backward error a direct solve must reach
 _SINGULAR_ABOVE = 1e-6  # |b - K x| / |b| beyond this means K is (numerically) singular
 _REFINE_STEPS = 3
-_threads = ThreadpoolController()
-
-
-def _one_blas_thread():
-    return _threads.limit(limits=1, user_api="blas")
 
 
 class _Pattern:
@@ -356,8 +350,10 @@ class Pardiso:
     cylinder-wake matrices it is no faster (a level-2 LQG RADI run took as long) and
     needs 7-15 % more memory, so they keep the classic algorithm.
 
-    MKL is linked statically into the binding, so threadpoolctl does not see its
-    threads; set ``MKL_NUM_THREADS`` before the first import to limit them.
+    MKL is linked statically into the binding, so threadpoolctl does not see it; the
+    binding (py-mkl-pardiso 0.0.6) links MKL's sequential layer, and PARDISO runs on one
+    thread whatever ``MKL_NUM_THREADS`` says (``msglvl=1`` reports one OpenMP thread
+    with ``MKL_NUM_THREADS=2`` on two cores).
 
     Parameters
     ----------
@@ -621,9 +617,8 @@ class ShiftedSolver:
             reuse = self._recycle(np.iscomplexobj(K.data))
             if reuse is None and len(self._cache) >= self.cache_size:
                 reuse = self._evict(np.iscomplexobj(K.data))
-            with _one_blas_thread():
-                ordering = None if rule is None else self._pattern.ordering(rule)
-                fact = backend.factor(K, reuse, ordering=ordering)
+            ordering = None if rule is None else self._pattern.ordering(rule)
+            fact = backend.factor(K, reuse, ordering=ordering)
             self.factorizations += 1
             self.analyses += getattr(fact, "analyzed", True)
             perturbed = getattr(fact, "perturbed", 0) if getattr(fact, "ordered", False) else 0
@@ -729,24 +724,23 @@ class ShiftedSolver:
         relative residual is checked as well.
         """
         scale = np.abs(X).max(axis=0)
-        with _one_blas_thread():
-            V = fact.solve(X, fact_trans).reshape(X.shape)
-            R = X - K @ V
-            residual = _column_max(R, scale)
-            steps = 0
-            for _ in range(_REFINE_STEPS):
-                err = _column_max(R, norm * np.abs(V).max(axis=0) + scale)
-                if err <= _REFINE_ABOVE and residual <= _REFINE_RESIDUAL:
-                    break
-                V_new = V + fact.solve(R, fact_trans).reshape(X.shape)
-                R_new = X - K @ V_new
-                residual_new = _column_max(R_new, scale)
-                if not residual_new <= 0.5 * residual:
-                    break
-                V, R, residual = V_new, R_new, residual_new
-                steps += 1
-            self.refinements += steps
+        V = fact.solve(X, fact_trans).reshape(X.shape)
+        R = X - K @ V
+        residual = _column_max(R, scale)
+        steps = 0
+        for _ in range(_REFINE_STEPS):
             err = _column_max(R, norm * np.abs(V).max(axis=0) + scale)
+            if err <= _REFINE_ABOVE and residual <= _REFINE_RESIDUAL:
+                break
+            V_new = V + fact.solve(R, fact_trans).reshape(X.shape)
+            R_new = X - K @ V_new
+            residual_new = _column_max(R_new, scale)
+            if not residual_new <= 0.5 * residual:
+                break
+            V, R, residual = V_new, R_new, residual_new
+            steps += 1
+        self.refinements += steps
+        err = _column_max(R, norm * np.abs(V).max(axis=0) + scale)
         if not (err <= _FAIL_ABOVE and residual <= _SINGULAR_ABOVE):
             raise np.linalg.LinAlgError(
                 f"solve reached backward error {err:.1e} and relative residual "
@@ -1156,8 +1150,7 @@ class KrylovSolver:
         opt = self.options
         V = np.zeros(X.shape, dtype=np.result_type(K.dtype, X.dtype))
         for j in range(X.shape[1]):
-            with _one_blas_thread():
-                V[:, j], its, res = self._column(K, K_solved, M, X[:, j])
+            V[:, j], its, res = self._column(K, K_solved, M, X[:, j])
             self.iterations.append(its)
             logger.info(
                 "krylov shift %s column %d: %d iterations, residual %.1e", shift, j, its, res

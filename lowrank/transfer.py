@@ -25,7 +25,6 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
-from threadpoolctl import threadpool_limits
 
 from . import _kernels
 from .pencils import LowRankUpdate, SaddlePointPencil, SparsePencil
@@ -98,12 +97,11 @@ class DenseSystem:
         self.A, self.B, self.C, self.D = A, B, C, D
         self.E = None if E is None else _dense(E, "E", (n, n))
         self.n, self.m, self.p = n, B.shape[1], C.shape[0]
-        with threadpool_limits(1):  # small dense LAPACK: threads cost more than they save
-            if self.E is None:
-                S, Z = sla.schur(A, output="complex")
-                T, Q = np.eye(n, dtype=complex), Z
-            else:
-                S, T, Q, Z = sla.qz(A, self.E, output="complex")
+        if self.E is None:
+            S, Z = sla.schur(A, output="complex")
+            T, Q = np.eye(n, dtype=complex), Z
+        else:
+            S, T, Q, Z = sla.qz(A, self.E, output="complex")
         if self.E is not None:
             small = np.abs(np.diag(T)) <= 10 * n * np.finfo(float).eps * max(
                 np.linalg.norm(self.E, 1), np.finfo(float).tiny
