@@ -249,7 +249,7 @@ def case_coprime(args, executor):
         f"{t_radi:.1f} s",
         flush=True,
     )
-    pair = SimpleNamespace(beta=1.0, Zo=filt.Z)
+    pair = SimpleNamespace(beta=1.0, Zo=filt.Z, filter=filt)
 
     def system():
         return coprime_perturbation(

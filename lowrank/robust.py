@@ -510,14 +510,15 @@ def _balanced_plant(pencil, B, C, pair, order, threshold):
     return Tl.T @ pencil.apply_A(Tr), Tl.T @ B, C @ Tr, S[:k]
 
 
-def check_pair(pencil, B, C, pair):
-    """Raise ValueError unless both equations of ``pair`` are those of this plant.
+def check_pair(pencil, B, C, pair, equations=("control", "filter")):
+    """Raise ValueError unless the ``equations`` of ``pair`` are those of this plant.
 
     Each `RiccatiResult` carries the fingerprint of the equation it solved
     (`lowrank.radi.riccati_fingerprint`); a pair of another pencil, ``B``, ``C`` or
     gamma of the same shapes would give a controller or a margin of another plant.
     """
-    for result, trans, name in ((pair.control, True, "control"), (pair.filter, False, "filter")):
+    for name in equations:
+        result, trans = getattr(pair, name), name == "control"
         if result.fingerprint != riccati_fingerprint(pencil, B, C, beta=pair.beta, trans=trans):
             raise ValueError(
                 f"the pair's {name} solution (gamma = {pair.gamma:.6g}) was solved for "
@@ -750,9 +751,9 @@ def coprime_perturbation(pencil, exact_pencil, B, C, pair, *, check_stability=Tr
     Raises
     ------
     ValueError
-        If ``pair`` was not solved for the nominal plant ``(pencil, B, C)``.
+        If the filter of ``pair`` was not solved for the nominal plant ``(pencil, B, C)``.
     """
-    check_pair(pencil, B, C, pair)
+    check_pair(pencil, B, C, pair, equations=("filter",))
     nominal = coprime_factors(pencil, B, C, pair, check_stability=check_stability)
     exact = coprime_factors(exact_pencil, B, C, pair, check_stability=check_stability)
     return exact - nominal
