@@ -34,6 +34,7 @@ from skfem import BilinearForm, asm
 from skfem.helpers import dot, grad, mul
 
 from benchmarks._threads import add_threads_argument, limit_threads
+from fem.pcd import cylinder_pcd, pcd_matrices
 from lowrank.linsolve import (
     ConvergenceError,
     Krylov,
@@ -74,49 +75,6 @@ class Problem:
         K0 = sp.bmat([[self.A, self.J.T], [self.J, zero]], format="csr")
         K1 = sp.bmat([[self.E, None], [None, zero]], format="csr")
         return K0, K1
-
-
-@BilinearForm
-def _pressure_mass(p, q, _):
-    return p * q
-
-
-@BilinearForm
-def _pressure_laplace(p, q, _):
-    return dot(grad(p), grad(q))
-
-
-@BilinearForm
-def _pressure_convection(p, q, w):
-    return dot(w["wind"], grad(p)) * q
-
-
-def pcd_matrices(basis_p, wind, nu, outflow):
-    """Return ``(Mp, Lp, Fp)`` for PCD on the P1 pressure space.
-
-    ``Lp`` is the pressure Laplacian and ``Fp = -(nu Lp + N_p(wind))`` the pressure
-    analogue of ``A``, both with Dirichlet conditions on the outflow pressure dofs
-    (Kay, Loghin, Wathen 2002; Elman, Silvester, Wathen, section 9.2).
-
-    Parameters
-    ----------
-    basis_p : skfem.CellBasis
-        P1 pressure basis sharing the quadrature of ``wind``.
-    wind : skfem.DiscreteField
-        The linearization velocity at the quadrature points.
-    nu : float
-    outflow : ndarray of int
-        Pressure dofs on the outflow boundary.
-    """
-    Mp = asm(_pressure_mass, basis_p).tocsr()
-    L = asm(_pressure_laplace, basis_p)
-    Np = asm(_pressure_convection, basis_p, wind=wind)
-    inner = np.ones(basis_p.N)
-    inner[outflow] = 0
-    P, D = sp.diags(inner), sp.diags(1 - inner)
-    Lp = (P @ L @ P + D).tocsr()
-    Fp = (-(P @ (nu * L + Np) @ P) - nu * D).tocsr()
-    return Mp, Lp, Fp
 
 
 def channel_problem(refine=3, nu=1e-2):
@@ -186,42 +144,18 @@ def cylinder_problem(level):
     model = cylinder_wake(level)
     v = model.steady_states().v_inf
     system = model.linearize(v)
-    wind = model.basis_u.interpolate(model.full_velocity(v))
-    outflow = model.basis_p.get_dofs(model.mesh.boundaries["outlet"]).all()
-    Mp, Lp, Fp = pcd_matrices(model.basis_p, wind, model.params.nu, outflow)
+    Mp, Lp, Fp = cylinder_pcd(model, v)
     nu = model.params.nu
     return Problem(f"cylinder level {level}", system.E, system.A, system.J, Mp, Lp, Fp, nu)
 
 
 def external_problem(nu=1e-3):
-    """Return the external FEniCS model linearized at nu (benchmarks.external if present).
+    """Return the FEniCS model (:mod:`fem.fenics`) linearized about its steady state at nu."""
+    from fem.fenics import fenics_wake
 
-    Without :mod:`benchmarks.external` the linearization is taken about the file's own
-    steady state (an Oseen-like operator, not the nu = 1e-3 steady state).
-    """
-    try:
-        from benchmarks.external import external_model
-
-        m = external_model(nu)
-    except (ImportError, RuntimeError) as err:
-        print(f"benchmarks.external unusable ({err}); linearizing about the file's state")
-        return _external_fallback(nu)
-    return Problem(f"external nu={nu:g}", m.E, m.A, m.J)
-
-
-def _external_fallback(nu):
-    import scipy.io
-
-    data = scipy.io.loadmat(
-        Path(__file__).parents[2] / "shared/data/cylinderwake_TH_NV5812_Re1.mat"
-    )
-    M, A, J, L1, L2 = (sp.csr_matrix(data[k]) for k in ("M", "A", "J", "L1", "L2"))
-    H, v0, n = data["H"].tocoo(), data["v_ss_nse"].ravel(), A.shape[0]
-    i, j = np.divmod(H.col, n)  # H kron(v, w): column i n + j multiplies v_i w_j
-    L = sp.csr_matrix((H.data * v0[i], (H.row, j)), (n, n)) + sp.csr_matrix(
-        (H.data * v0[j], (H.row, i)), (n, n)
-    )
-    return Problem(f"external-like nu={nu:g}", M, sp.csr_matrix(-(nu * A + L1 + L2 + L)), J)
+    model = fenics_wake(nu)
+    system = model.linearize(model.steady_states().v_inf)
+    return Problem(f"external nu={nu:g}", system.E, system.A, system.J)
 
 
 # --------------------------------------------------------------------------------------

@@ -53,10 +53,11 @@ from lowrank.pencils import LowRankUpdate
 
 
 def load_external(nu):
-    from benchmarks.external import external_model
+    from fem.fenics import fenics_wake
 
-    model = external_model(nu)
-    return model.E, model.A, model.J, np.asarray(model.B), np.asarray(model.C), {"nu": nu}
+    model = fenics_wake(nu)
+    system = model.linearize(model.steady_states().v_inf)
+    return system.E, system.A, system.J, system.B, system.C, {"nu": nu}
 
 
 def load_cylinder(level):

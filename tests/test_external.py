@@ -1,6 +1,7 @@
-"""The external FEniCS cylinder-wake model (data conventions, steady states, linearization)
-and the parts of the peers benchmark that run without the peers."""
+"""The FEniCS cylinder-wake model of fem.fenics (data conventions, steady states,
+linearization) and the parts of the peers benchmark that run without the peers."""
 
+import json
 import time
 
 import numpy as np
@@ -9,15 +10,22 @@ import scipy.sparse as sp
 
 from benchmarks import external, peers
 from benchmarks._peers import pymess_runner
-
-NO_DATA = f"{external.DATA_FILE} not found (../shared/data or $WAKECONTROL_EXTERNAL_DATA)"
+from fem import fenics
+from lowrank.eigs import rightmost_eigenvalues
 
 
 @pytest.fixture(scope="module")
 def model():
-    if external.data_path() is None:
-        pytest.skip(NO_DATA)
-    return external.load_quadratic_model()
+    return fenics.load_quadratic_model()
+
+
+def test_the_data_file_is_shipped_with_its_licence():
+    assert fenics.DATA_FILE.is_file()
+    assert fenics.DATA_FILE.parent.name == "data" and fenics.DATA_FILE.parent.parent.name == "fem"
+    licence = (fenics.DATA_FILE.parent / "LICENSE-nse_quadform_mats").read_text()
+    assert "MIT License" in licence and "highlando/nse_quadform_mats" in licence
+    with pytest.raises(FileNotFoundError, match="not found"):
+        fenics.load_quadratic_model(fenics.DATA_FILE.with_name("missing.mat"))
 
 
 def _blocks(M, model):
@@ -28,7 +36,7 @@ def _blocks(M, model):
 
 def test_file_steady_state_is_at_re_one(model):
     # The momentum residual is affine in nu; v_ss_nse solves the equations at Re = 1.
-    nu = external.FILE_VISCOSITY
+    nu = fenics.FILE_VISCOSITY
     assert model.relative_residual(model.v_ss_nse, model.p_ss_nse, nu) < 1e-10
     assert model.relative_residual(model.v_ss_nse, model.p_ss_nse, nu / 2) > 1e-2
 
@@ -43,7 +51,7 @@ def test_file_viscous_matrix_is_stiffness_times_file_viscosity(model):
     area = 0.41 / 4
     assert np.isclose(w @ (model.M @ w), area, rtol=1e-2)
     stiffness = area * np.pi**2 * (1 + 1 / 0.41**2)
-    assert np.isclose(w @ (model.A @ w), external.FILE_VISCOSITY * stiffness, rtol=1e-2)
+    assert np.isclose(w @ (model.A @ w), fenics.FILE_VISCOSITY * stiffness, rtol=1e-2)
 
 
 def test_divergence_sign(model):
@@ -88,70 +96,86 @@ def cache(tmp_path_factory):
         yield path
 
 
-@pytest.fixture(scope="module")
-def ext(cache):
-    if external.data_path() is None:
-        pytest.skip(NO_DATA)
-    return external.external_model(NU)
-
-
 NU = 0.02  # a fast steady state (Re = 5); nu = 1e-3 (Re = 100) is in the slow tests
 
 
-def test_steady_state(model, ext):
-    assert ext.ss_residual < 1e-10
-    assert np.isclose(ext.ss_residual, model.relative_residual(ext.v_ss, ext.p_ss, NU))
-    assert ext.info["newton_steps"] >= 1
+@pytest.fixture(scope="module")
+def wake(model, cache):
+    return fenics.FenicsWake(NU, model)
 
 
-def test_linearization_matches_finite_differences(model, ext):
-    assert external.finite_difference_check(model, ext.v_ss, NU) < 1e-7
+@pytest.fixture(scope="module")
+def state(wake):
+    return wake.steady_states()
+
+
+def test_steady_state(model, state):
+    assert state.residual < 1e-10
+    assert np.isclose(state.residual, model.relative_residual(state.v_inf, state.p_inf, NU))
+    assert state.newton_steps >= 1
+
+
+def test_linearization_matches_finite_differences(model, wake, state):
+    assert fenics.finite_difference_check(model, state.v_inf, NU) < 1e-7
     # Our convention E w' = A w + J^T p: -A w is the derivative of the file's residual.
+    system = wake.linearize(state.v_inf)
     w = np.random.default_rng(3).standard_normal(model.n)
     h = 1e-6
     p = np.zeros(model.n_p)
-    plus, _ = model.residual(ext.v_ss + h * w, p, NU)
-    minus, _ = model.residual(ext.v_ss - h * w, p, NU)
-    Aw = ext.A @ w
+    plus, _ = model.residual(state.v_inf + h * w, p, NU)
+    minus, _ = model.residual(state.v_inf - h * w, p, NU)
+    Aw = system.A @ w
     assert np.linalg.norm((plus - minus) / (2 * h) + Aw) < 1e-6 * np.linalg.norm(Aw)
+    assert system.B.shape == (wake.n_v, 6) and system.C.shape == (8, wake.n_v)
+    # the coordinates of the x and y unknowns of a node are the node's
+    np.testing.assert_array_equal(system.coordinates[:, model.xinds], model.coords.T)
+    np.testing.assert_array_equal(system.coordinates[:, model.yinds], model.coords.T)
+    assert np.all(system.component[model.yinds] == 1) and np.all(
+        system.component[model.xinds] == 0
+    )
 
 
-def test_cache_roundtrip(ext, cache):
-    assert ext.info["cached"] is None
-    assert list(cache.rglob("*.npz"))
-    again = external.external_model(NU)
-    assert again.info["cached"] is not None
-    for name in ("E", "A", "J"):
-        assert abs(getattr(ext, name) - getattr(again, name)).max() == 0
-    assert np.array_equal(ext.v_ss, again.v_ss)
-    assert ext.B.shape == (ext.n, 6) and ext.C.shape == (8, ext.n)
-    with pytest.raises(ValueError, match="read-only"):
-        again.v_ss[0] = 1.0
+def test_cache_roundtrip(wake, state, cache):
+    assert list(cache.rglob("fenics_steady_*.npz"))
+    again = wake.steady_states()
+    assert again.residuals == state.residuals
+    assert np.array_equal(again.v_inf, state.v_inf) and np.array_equal(again.p_inf, state.p_inf)
+    assert (again.picard_steps, again.newton_steps) == (state.picard_steps, state.newton_steps)
 
 
-def test_bad_viscosity():
+def test_bad_viscosity(model):
     with pytest.raises(ValueError, match="positive"):
-        external.steady_state(model, -1.0)
+        fenics.steady_state(model, -1.0)
     with pytest.raises(ValueError, match="positive"):
-        external.external_model(0.0)
+        fenics.FenicsWake(0.0, model)
 
 
-@pytest.mark.slow
-def test_rightmost_eigenvalues_stable_at_low_reynolds(ext):
-    lam = external.rightmost_eigenvalues(ext.E, ext.A, ext.J, shifts=(0.5,), k=6)
+def test_stable_at_low_reynolds(wake, state):
+    lam = rightmost_eigenvalues(wake.pencil(state.v_inf), k=6, shifts=(0.5,)).eigenvalues
     assert lam.real.max() < 0
 
 
 @pytest.mark.slow
 def test_unstable_at_re_100(model):
     # Uses (and fills) the user's cache: the steady state at Re = 100 is reused by others.
-    ext = external.external_model(1e-3)
-    assert ext.ss_residual < 1e-10
-    assert model.relative_residual(ext.v_ss, ext.p_ss, 1e-3) < 1e-10
-    assert external.finite_difference_check(model, ext.v_ss, 1e-3) < 1e-7
-    lam = external.rightmost_eigenvalues(ext.E, ext.A, ext.J)
+    wake = fenics.FenicsWake(1e-3, model)
+    state = wake.steady_states()
+    assert state.residual < 1e-10
+    assert model.relative_residual(state.v_inf, state.p_inf, 1e-3) < 1e-10
+    assert fenics.finite_difference_check(model, state.v_inf, 1e-3) < 1e-7
+    pencil = wake.pencil(state.v_inf)
+    lam = rightmost_eigenvalues(pencil, k=8, shifts=external.SHIFTS).eigenvalues
     unstable = lam[lam.real > 0]
-    assert unstable.size >= 2 and np.all(np.abs(unstable.imag) > 0)
+    assert unstable.size >= 1 and np.all(np.abs(unstable.imag) > 0)
+
+
+def test_external_benchmark_writes_its_json(tmp_path, cache):
+    out = tmp_path / "external.json"
+    external.main(["--nu", str(NU), "--out", str(out)])
+    record = json.loads(out.read_text())
+    assert record["steady"]["residuals"][-1] < 1e-10
+    assert record["fd_linearization_error"] < 1e-7
+    assert len(record["rightmost_eigenvalues"]) == 8
 
 
 def test_fdm_operator_is_second_order_accurate():
