@@ -7,9 +7,13 @@ Typical use::
     states = model.steady_states()                       # Stokes, Picard v_l, v_inf
     system = model.linearize(states.v_inf)               # E, A, J, B, C
     pencil = system.pencil()                             # for lowrank solvers
+
+``fem.fenics_wake(nu)`` is the authors' FEniCS model of the same flow with the same
+interface (``steady_states``, ``linearize``, ``pencil``).
 """
 
 from .cylinder import CylinderWake, FlowParameters, cylinder_wake
+from .fenics import FenicsWake, fenics_wake
 from .linearize import LinearSystem, linearize
 from .mesh import DEFAULT_LEVEL, LEVELS, cache_dir, cylinder_mesh
 from .quantities import Forces, forces
@@ -19,6 +23,8 @@ __all__ = [
     "CylinderWake",
     "FlowParameters",
     "cylinder_wake",
+    "FenicsWake",
+    "fenics_wake",
     "LinearSystem",
     "linearize",
     "DEFAULT_LEVEL",

@@ -43,8 +43,8 @@ class LinearSystem:
         Location of each velocity unknown.
     component : (n_v,) ndarray of int
         0 for x, 1 for y velocity unknowns.
-    level : int
-        Mesh level.
+    level : int or None
+        Mesh level (None for the FEniCS model of :mod:`fem.fenics`, which has one).
     """
 
     E: sp.csr_matrix
