@@ -4,6 +4,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from fem import timestepping as ts
+from lowrank.linsolve import available_backends
 from lowrank.robust import Controller
 
 DT = 0.005
@@ -425,3 +426,18 @@ def test_the_largest_admissible_step_shows_the_growth_of_the_shedding_mode(model
     fine = rate(largest / 4)
     assert fine == pytest.approx(0.68, rel=0.02)  # the unstable eigenvalue 0.680 +- 11.32i
     assert rate(largest) == pytest.approx(fine, rel=0.1)
+
+
+@pytest.mark.skipif("pardiso" not in available_backends(), reason="py-mkl-pardiso missing")
+def test_backends_give_the_same_trajectory(model, steady, start):
+    """The deviation from v_inf is 1e-5: solves must be accurate far below the state's size.
+
+    With PARDISO's own ordering (perturbed pivots) and one refinement step only above a
+    residual of 1e-12, the two backends' outputs differed by 1.1e-6 of the deviation.
+    """
+    y_ref = model.outputs(steady.v_inf)
+    dy = [
+        ts.simulate(model, start, T=200 * DT, scheme="cnab2", y_ref=y_ref, backend=b).dy[-1]
+        for b in ("superlu", "pardiso")
+    ]
+    assert np.abs(dy[0] - dy[1]).max() <= 1e-8 * np.abs(dy[0]).max()
