@@ -1,6 +1,6 @@
 """Test-session setup shared by all test modules.
 
-- One BLAS thread, as in the benchmarks (see benchmarks/__init__.py).
+- One BLAS thread, the benchmarks' default (see benchmarks/_threads.py).
 - A private disk cache (``WAKECONTROL_CACHE``) for the session, so tests never read
   results cached by earlier runs or by the benchmarks, and meshes and steady states are
   built once per session.
