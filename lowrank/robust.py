@@ -574,6 +574,9 @@ def central_controller(pencil, B, C, pair, *, order=None, threshold=1e-10):
     ------
     ValueError
         If the reduced loop of the requested ``order`` is unstable.
+    UnstableSystemError
+        If the controller does not stabilize the plant ``(pencil, B, C)`` (the global
+        test `lowrank.stability.require_stable` of the closed loop).
 
     Notes
     -----
@@ -614,7 +617,7 @@ def central_controller(pencil, B, C, pair, *, order=None, threshold=1e-10):
                     unstable[0].imag,
                     len(S),
                 )
-            return controller
+            return _verified(pencil, B, C, controller, "central controller")
         if order is not None:
             raise ValueError(
                 f"the reduced loop of order {k} is unstable (eigenvalue {rightmost:.4g}): "
@@ -626,6 +629,14 @@ def central_controller(pencil, B, C, pair, *, order=None, threshold=1e-10):
         "no order of the balanced central controller has a stable reduced loop (order 1: "
         f"eigenvalue {unstable[-1]:.4g}); the pair does not solve its Riccati equations"
     )
+
+
+def _verified(pencil, B, C, controller, what):
+    """Return ``controller`` once the global stability test passed on its design loop."""
+    require_stable(
+        closed_loop_pencil(pencil, B, C, controller), f"the loop of the {what} with its plant"
+    )
+    return controller
 
 
 def _reduced_central(A_r, B_r, C_r, S, pair):
@@ -654,6 +665,11 @@ def full_order_central_controller(pencil, B, C, pair):
     Returns
     -------
     FullOrderController
+
+    Raises
+    ------
+    UnstableSystemError
+        If the controller does not stabilize the plant (global test of the loop).
     """
     _check_central(pencil, B, C, pair)
     gamma2 = pair.gamma**2
@@ -664,7 +680,8 @@ def full_order_central_controller(pencil, B, C, pair):
     small = np.eye(M.shape[1]) - (M.T @ M) / gamma2
     F = K_c + pencil.apply_E(Zc @ np.linalg.solve(small, M.T @ (Zo.T @ K_c)), trans=True) / gamma2
     controller_pencil = LowRankUpdate(pencil, np.hstack([pair.beta * L, B]), np.hstack([C.T, F]))
-    return FullOrderController(controller_pencil, pair.beta * L, -F.T)
+    controller = FullOrderController(controller_pencil, pair.beta * L, -F.T)
+    return _verified(pencil, B, C, controller, "full-order central controller")
 
 
 def mcfarlane_glover_controller(pencil, B, C, lqg, gamma, *, order=None, threshold=1e-10):
@@ -682,6 +699,11 @@ def mcfarlane_glover_controller(pencil, B, C, lqg, gamma, *, order=None, thresho
     Returns
     -------
     Controller
+
+    Raises
+    ------
+    UnstableSystemError
+        If the controller does not stabilize the plant (global test of the loop).
     """
     if not np.isinf(lqg.gamma):
         raise ValueError("the McFarlane-Glover controller needs the LQG pair (gamma = inf)")
@@ -694,7 +716,8 @@ def mcfarlane_glover_controller(pencil, B, C, lqg, gamma, *, order=None, thresho
     A_r, B_r, C_r, S = _balanced_plant(pencil, B, C, lqg, order, threshold)
     Linv = 1.0 / (1.0 - gamma**2 + S**2)
     B_K = gamma**2 * (Linv * S)[:, None] * C_r.T
-    return Controller(A_r - B_r @ (B_r.T * S) + B_K @ C_r, B_K, B_r.T * S)
+    controller = Controller(A_r - B_r @ (B_r.T * S) + B_K @ C_r, B_K, B_r.T * S)
+    return _verified(pencil, B, C, controller, "McFarlane-Glover controller")
 
 
 # ----------------------------------------------------------------------------------------

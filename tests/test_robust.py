@@ -357,3 +357,22 @@ def test_central_controller_drops_directions_its_pair_does_not_resolve():
     assert np.linalg.eigvals(loop_matrix(A, B, C, K.A, K.B, K.C)).real.max() < 0
     with pytest.raises(ValueError, match=f"reduced loop of order {n0 + 1} is unstable"):
         central_controller(pencil, B, C, pair, order=n0 + 1)
+
+
+def test_controllers_are_verified_on_their_design_loop(plant, gamma_result, monkeypatch):
+    import lowrank.robust as robust
+    from lowrank.results import UnstableSystemError
+
+    A, B, C, pencil = plant
+    pair = riccati_pair(pencil, B, C, gamma=1.2 * gamma_result.gamma)
+    # a reduced plant whose inputs act with the wrong sign: its controller passes the
+    # reduced-loop test and destabilizes the plant
+    balanced = robust._balanced_plant
+
+    def reversed_inputs(*args):
+        A_r, B_r, C_r, S = balanced(*args)
+        return A_r, -B_r, C_r, S
+
+    monkeypatch.setattr(robust, "_balanced_plant", reversed_inputs)
+    with pytest.raises(UnstableSystemError, match="central controller with its plant"):
+        central_controller(pencil, B, C, pair)
