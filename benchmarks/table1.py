@@ -82,7 +82,8 @@ OPTIONS = {"riccati_tol": 1e-10, "gamma_rtol": 1e-4, "hinf_rtol": 1e-6, "gamma_f
 #: 3: filter equations to riccati_tol / 100, which older pairs are continued to;
 #: 4: controller at gamma_factor * gamma_MG instead of gamma_factor * gamma_l;
 #: 5: the controller's pair solved afresh, not continued from the gamma search's;
-#: 6: closed_loop_stable from the global stability test).
+#: 6: closed_loop_stable from the global stability test, the controller's pair the
+#: search's again, continued, with the controller's order limited to what it resolves).
 _ROW_VERSION = 6
 
 
@@ -185,13 +186,15 @@ def table1_row(
     stage("delta_hinf", t)
 
     t = time.perf_counter()
-    # A fresh pair at gamma_K, not the search's pair at gamma_K continued to riccati_tol:
-    # at l = 6 (level 2) a continued pair (residuals 2.3e-11 / 8.8e-13, both closed loops
-    # stable) gave a central controller with the unstable closed-loop eigenvalue 0.55,
-    # and a fresh one (rank 960 against 888) a stable loop.
+    # The search's first pair is at gamma_K: continued to riccati_tol it is the
+    # controller's (central_controller keeps only the orders its factors resolve).
     gamma_K = gamma_factor * max(gamma.gamma_mg, gamma.gamma)
-    pair = riccati_pair(pencil, B, C, gamma=gamma_K, tol=riccati_tol, maxiter=riccati_maxiter)
-    pairs[gamma_K] = pair  # replaces the search's pair at gamma_K
+    searched = pairs.get(gamma_K)
+    pair = riccati_pair(
+        pencil, B, C, gamma=gamma_K, tol=riccati_tol, maxiter=riccati_maxiter, resume=searched
+    )
+    if pair is not searched:
+        pairs[gamma_K] = pair
     K = central_controller(pencil, B, C, pair)
     loop = closed_loop_stability(exact_pencil, B, C, K, near=(0.0, 0.5 + 11j))
     stage("controller", t)
@@ -203,6 +206,7 @@ def table1_row(
     # Keep the pairs the row rests on (2-3 GB of search pairs per row at level 2 otherwise).
     pairs.retain({np.inf, gamma.gamma, gamma_K})
     top = loop.rightmost
+    tests = {id(t): t for t in (*delta.stability, loop, *margin_result.stability)}.values()
     return {
         "l": l,
         "rel_err": float(states.rel_err[l]),
@@ -219,6 +223,12 @@ def table1_row(
         "actual_margin": float(margin),
         "riccati_ranks": [int(gamma.pair.Zc.shape[1]), int(gamma.pair.Zo.shape[1])],
         "factorizations": {"delta": delta.factorizations, "margin": margin_result.factorizations},
+        "stability_tests": {
+            "count": len(tests),
+            "seconds": sum(t.seconds for t in tests),
+            "factorizations": sum(t.factorizations for t in tests),
+            "solves": sum(t.solves for t in tests),
+        },
         "timings": timings,
     }
 
