@@ -71,11 +71,18 @@ def main(argv=None):
     if case.parse_known_args(argv)[0].case == "2D-2":  # the periodic flow: time stepping
         return dfg_periodic.main(argv)
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--case", default="2D-1", choices=sorted(REFERENCE) + ["2D-2"])
-    parser.add_argument("--level", type=int, nargs="+", default=[fem.DEFAULT_LEVEL])
-    parser.add_argument("--out", default="results/dfg.json")
+    parser.add_argument(
+        "--case",
+        default="2D-1",
+        choices=sorted(REFERENCE) + ["2D-2"],
+        help="2D-1: steady, Re = 20; 2D-2: periodic, Re = 100 (benchmarks.dfg_periodic)",
+    )
+    parser.add_argument(
+        "--level", type=int, nargs="+", default=[fem.DEFAULT_LEVEL], help="mesh levels"
+    )
+    parser.add_argument("--out", default="results/dfg.json", help="JSON result file")
     parser.add_argument("--cache", action="store_true", help="use the on-disk caches")
-    parser.add_argument("--picard-steps", type=int, default=3)
+    parser.add_argument("--picard-steps", type=int, default=3, help="Picard steps before Newton")
     add_threads_argument(parser)
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)

@@ -207,18 +207,30 @@ def run(
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--case", default="2D-2", choices=["2D-2"])
-    parser.add_argument("--level", type=int, nargs="+", default=[fem.DEFAULT_LEVEL])
-    parser.add_argument("--scheme", nargs="+", default=list(ts.SCHEMES), choices=ts.SCHEMES)
-    parser.add_argument("--dt", type=float, nargs="+", default=[0.005])
+    parser.add_argument("--case", default="2D-2", choices=["2D-2"], help="DFG case")
+    parser.add_argument(
+        "--level", type=int, nargs="+", default=[fem.DEFAULT_LEVEL], help="mesh levels"
+    )
+    parser.add_argument(
+        "--scheme",
+        nargs="+",
+        default=list(ts.SCHEMES),
+        choices=ts.SCHEMES,
+        help="time-stepping schemes measured after the spin-up",
+    )
+    parser.add_argument(
+        "--dt", type=float, nargs="+", default=[0.005], help="time steps of the measured schemes"
+    )
     parser.add_argument("--spinup", type=float, default=8.0, help="seconds of SBDF2 first")
-    parser.add_argument("--spinup-dt", type=float, default=SPINUP_DT)
+    parser.add_argument(
+        "--spinup-dt", type=float, default=SPINUP_DT, help="time step of the spin-up"
+    )
     parser.add_argument(
         "--relinearize", type=int, default=20, help="cnab2/sbdf2: steps between linearizations"
     )
     parser.add_argument("--measure", type=float, default=2.0, help="seconds per scheme")
     parser.add_argument("--discard", type=float, default=0.7, help="seconds not analyzed")
-    parser.add_argument("--out", default="results/dfg_2d2.json")
+    parser.add_argument("--out", default="results/dfg_2d2.json", help="JSON result file")
     add_threads_argument(parser)
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)

@@ -151,15 +151,29 @@ def plot(runs, path, *, title):
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--level", type=int, default=fem.DEFAULT_LEVEL)
+    parser.add_argument("--level", type=int, default=fem.DEFAULT_LEVEL, help="mesh level")
     parser.add_argument("--T", type=float, default=6.0, help="time horizon")
-    parser.add_argument("--dt", type=float, default=0.005)
+    parser.add_argument("--dt", type=float, default=0.005, help="time step")
     parser.add_argument("--controller", type=parse_controller, default=8, help="'l=8' or 'none'")
-    parser.add_argument("--gamma-factor", type=float, default=1.05)
+    parser.add_argument(
+        "--gamma-factor",
+        type=float,
+        default=1.05,
+        help="controller gamma relative to --gamma-from",
+    )
     parser.add_argument("--order", type=int, default=None, help="controller order")
-    parser.add_argument("--riccati-tol", type=float, default=1e-10)
-    parser.add_argument("--gamma-from", default="mg", choices=["mg", "opt"])
-    parser.add_argument("--scheme", default="sbdf2", choices=ts.SCHEMES)
+    parser.add_argument(
+        "--riccati-tol", type=float, default=1e-10, help="relative Riccati residual of RADI"
+    )
+    parser.add_argument(
+        "--gamma-from",
+        default="mg",
+        choices=["mg", "opt"],
+        help="gamma scaled by --gamma-factor: McFarlane-Glover (mg) or optimal (opt)",
+    )
+    parser.add_argument(
+        "--scheme", default="sbdf2", choices=ts.SCHEMES, help="time-stepping scheme"
+    )
     parser.add_argument("--size", type=float, default=1e-5, help="||delta||_E")
     parser.add_argument(
         "--relinearize-tol",
@@ -167,12 +181,12 @@ def main(argv=None):
         default=0.1,
         help="cnab2/sbdf2: linearize anew when max|v - v_ref| > this * U_max (0: never)",
     )
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=int, default=0, help="seed of the initial perturbation")
     parser.add_argument(
         "--time-steps", type=int, default=40, help="steps of each scheme timed (0: none)"
     )
-    parser.add_argument("--png", default="results/figure2.png")
-    parser.add_argument("--out", default="results/figure2.json")
+    parser.add_argument("--png", default="results/figure2.png", help="figure file")
+    parser.add_argument("--out", default="results/figure2.json", help="JSON result file")
     add_threads_argument(parser)
     args = parser.parse_args(argv)
     try:

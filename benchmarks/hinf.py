@@ -328,21 +328,44 @@ def kernels(points=4000, sizes=((20, 2), (100, 4), (200, 4))):
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--out", default="results/hinf.json")
-    parser.add_argument("--cases", default="brute,picard,coprime")
-    parser.add_argument("--rtol", type=float, default=1e-6)
+    parser.add_argument("--out", default="results/hinf.json", help="JSON result file")
+    parser.add_argument(
+        "--cases", default="brute,picard,coprime", help="comma-separated cases (module docstring)"
+    )
+    parser.add_argument("--rtol", type=float, default=1e-6, help="relative tolerance of hinf_norm")
     parser.add_argument("--re", type=float, default=60.0, help="stable Reynolds number")
-    parser.add_argument("--brute-level", type=int, default=0)
-    parser.add_argument("--level", type=int, default=2)
+    parser.add_argument("--brute-level", type=int, default=0, help="mesh level of 'brute'")
+    parser.add_argument(
+        "--level", type=int, default=2, help="mesh level of 'picard' and 'coprime'"
+    )
     parser.add_argument("--step", type=int, default=5, help="Picard iterate of 'picard'")
-    parser.add_argument("--coprime-step", type=int, default=8)
-    parser.add_argument("--sweep-points", type=int, default=4000)
-    parser.add_argument("--large-sweep-points", type=int, default=400)
-    parser.add_argument("--range", type=float, nargs=2, default=(1e-2, 1e3))
-    parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--backend", default="superlu")
-    parser.add_argument("--kernels", action="store_true")
-    parser.add_argument("--verbose", action="store_true")
+    parser.add_argument(
+        "--coprime-step", type=int, default=8, help="Picard iterate l of 'coprime' (Delta_l)"
+    )
+    parser.add_argument(
+        "--sweep-points", type=int, default=4000, help="frequencies of the 'brute' sweep"
+    )
+    parser.add_argument(
+        "--large-sweep-points", type=int, default=400, help="frequencies of the 'picard' sweep"
+    )
+    parser.add_argument(
+        "--range",
+        type=float,
+        nargs=2,
+        default=(1e-2, 1e3),
+        metavar=("W_MIN", "W_MAX"),
+        help="frequency range of the sweeps",
+    )
+    parser.add_argument(
+        "--workers", type=int, default=2, help="processes for the parallel frequency evaluations"
+    )
+    parser.add_argument(
+        "--backend", default="superlu", help="shifted-solve backend of the pencils"
+    )
+    parser.add_argument(
+        "--kernels", action="store_true", help="also time the numba kernels against NumPy"
+    )
+    parser.add_argument("--verbose", action="store_true", help="log at INFO level")
     add_threads_argument(parser)
     args = parser.parse_args(argv)
     logging.basicConfig(

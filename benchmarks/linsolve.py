@@ -417,6 +417,7 @@ def main(argv=None):
         nargs="*",
         default=["external", "cylinder"],
         choices=["external", "cylinder", "channel"],
+        help="matrices: the FEniCS model, the fem cylinder wake, a small test channel",
     )
     parser.add_argument(
         "--levels",
@@ -443,11 +444,15 @@ def main(argv=None):
         help="default: -1 + {0, 1, 10, 100, 1000} i",
     )
     parser.add_argument(
-        "--schur", nargs="*", default=["lsc", "pcd", "al"], choices=["lsc", "pcd", "al"]
+        "--schur",
+        nargs="*",
+        default=["lsc", "pcd", "al"],
+        choices=["lsc", "pcd", "al"],
+        help="Schur-complement preconditioners of the Krylov study",
     )
-    parser.add_argument("--skip-direct", action="store_true")
-    parser.add_argument("--skip-krylov", action="store_true")
-    parser.add_argument("--out", default="results/linsolve.json")
+    parser.add_argument("--skip-direct", action="store_true", help="no direct-backend study")
+    parser.add_argument("--skip-krylov", action="store_true", help="no Krylov study")
+    parser.add_argument("--out", default="results/linsolve.json", help="JSON result file")
     add_threads_argument(parser)
     args = parser.parse_args(argv)
     with limit_threads(args.threads):

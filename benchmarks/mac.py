@@ -64,14 +64,17 @@ def run(E, A, J, B, C, backend, tol):
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cells", type=int, default=100, help="cells per side")
-    parser.add_argument("--tol", type=float, default=1e-10)
+    parser.add_argument("--tol", type=float, default=1e-10, help="relative Riccati residual")
     parser.add_argument(
         "--backends",
         nargs="+",
         default=[name for name in available_backends() if name != "krylov"],
         choices=available_backends(),
+        help="shifted-solve backends compared (default: the direct ones available)",
     )
-    parser.add_argument("--out", type=Path, default=Path("results/mac_stokes_radi.json"))
+    parser.add_argument(
+        "--out", type=Path, default=Path("results/mac_stokes_radi.json"), help="JSON result file"
+    )
     add_threads_argument(parser)
     args = parser.parse_args(argv)
 

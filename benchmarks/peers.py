@@ -521,8 +521,9 @@ def main(argv=None):
         nargs="+",
         default=["external", "fdm", "small"],
         choices=["external", "fdm", "small"],
+        help="test problems (module docstring)",
     )
-    parser.add_argument("--tol", type=float, default=1e-10)
+    parser.add_argument("--tol", type=float, default=1e-10, help="relative Riccati residual")
     parser.add_argument("--nu", type=float, default=1e-3, help="viscosity of the external model")
     parser.add_argument("--n0", type=int, default=100, help="grid of the fdm problem (n = n0^2)")
     parser.add_argument(
@@ -537,7 +538,7 @@ def main(argv=None):
         default=600.0,
         help="seconds after which a PyM.E.S.S. run is stopped (it does not converge on external)",
     )
-    parser.add_argument("--out", default="results/peers.json")
+    parser.add_argument("--out", default="results/peers.json", help="JSON result file")
     parser.add_argument("-v", "--verbose", action="store_true", help="log every iteration")
     add_threads_argument(parser)
     args = parser.parse_args(argv)

@@ -43,11 +43,15 @@ def convection_time(model, v, *, repeat=5):
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--level", type=int, default=fem.DEFAULT_LEVEL)
+    parser.add_argument("--level", type=int, default=fem.DEFAULT_LEVEL, help="mesh level")
     parser.add_argument("--steps", type=int, default=10, help="Picard iterates kept")
-    parser.add_argument("--out", default="results/picard.json")
+    parser.add_argument("--out", default="results/picard.json", help="JSON result file")
     parser.add_argument("--cache", action="store_true", help="use the on-disk caches")
-    parser.add_argument("--eigenvalues", action="store_true")
+    parser.add_argument(
+        "--eigenvalues",
+        action="store_true",
+        help="also the rightmost eigenvalues of the linearization about v_inf",
+    )
     add_threads_argument(parser)
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)

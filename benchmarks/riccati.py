@@ -140,7 +140,12 @@ def factor_distance(Z1, Z2):
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--model", choices=["external", "cylinder"], default="external")
+    parser.add_argument(
+        "--model",
+        choices=["external", "cylinder"],
+        default="external",
+        help="the FEniCS model (fem.fenics) or the fem cylinder wake",
+    )
     parser.add_argument("--level", type=int, default=2, help="mesh level (--model cylinder)")
     parser.add_argument("--nu", type=float, default=1e-3, help="viscosity (--model external)")
     parser.add_argument("--tol", type=float, default=1e-10, help="control equations")
@@ -150,12 +155,26 @@ def main(argv=None):
         default=None,
         help="filter equations (default tol / 100: see lowrank.robust.riccati_pair)",
     )
-    parser.add_argument("--gamma-factor", type=float, default=1.1)
     parser.add_argument(
-        "--methods", nargs="+", default=["radi", "newton-adi"], choices=["radi", "newton-adi"]
+        "--gamma-factor",
+        type=float,
+        default=1.1,
+        help="H-inf gamma relative to the McFarlane-Glover one",
+    )
+    parser.add_argument(
+        "--methods",
+        nargs="+",
+        default=["radi", "newton-adi"],
+        choices=["radi", "newton-adi"],
+        help="Riccati solvers compared",
     )
     parser.add_argument("--cache-size", type=int, default=2, help="factorizations kept")
-    parser.add_argument("--out", type=Path, default=None)
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="JSON result file (default results/riccati_MODEL.json)",
+    )
     add_threads_argument(parser)
     args = parser.parse_args(argv)
     args.filter_tol = args.tol / 100 if args.filter_tol is None else args.filter_tol

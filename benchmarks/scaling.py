@@ -339,15 +339,32 @@ def plot(records, exponents, path):
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--levels", type=int, nargs="+", default=[0, 1, 2, 3])
-    parser.add_argument("--out", type=Path, default=Path("results/scaling.json"))
+    parser.add_argument("--levels", type=int, nargs="+", default=[0, 1, 2, 3], help="mesh levels")
+    parser.add_argument(
+        "--out", type=Path, default=Path("results/scaling.json"), help="JSON result file, extended"
+    )
     parser.add_argument("--png", type=Path, default=None, help="default: --out with .png")
     parser.add_argument("--ell", type=int, default=8, help="Picard iterate linearized about")
     parser.add_argument("--picard", type=int, default=10, help="Picard steps before Newton")
-    parser.add_argument("--gamma-factor", type=float, default=1.05)
+    parser.add_argument(
+        "--gamma-factor",
+        type=float,
+        default=1.05,
+        help="H-inf gamma relative to the McFarlane-Glover one",
+    )
     parser.add_argument("--gamma", action="store_true", help="also search the optimal gamma")
-    parser.add_argument("--backend", choices=["pardiso", "superlu", "krylov"], default=None)
-    parser.add_argument("--memory-gb", type=float, default=20.0)
+    parser.add_argument(
+        "--backend",
+        choices=["pardiso", "superlu", "krylov"],
+        default=None,
+        help="force a backend (default: direct while the memory estimate fits, else krylov)",
+    )
+    parser.add_argument(
+        "--memory-gb",
+        type=float,
+        default=20.0,
+        help="memory budget per level for the backend choice",
+    )
     parser.add_argument("--tol", type=float, default=1e-10, help="Riccati relative residual")
     parser.add_argument("--maxiter", type=int, default=600, help="RADI steps per equation")
     parser.add_argument(

@@ -389,11 +389,21 @@ def main(argv=None):
         description=__doc__.splitlines()[0],
         epilog="See the module docstring for running on a dask cluster.",
     )
-    parser.add_argument("--levels", type=int, nargs="+", default=[0])
-    parser.add_argument("--ells", type=int, nargs="+", default=[3, 5])
+    parser.add_argument("--levels", type=int, nargs="+", default=[0], help="mesh levels")
+    parser.add_argument("--ells", type=int, nargs="+", default=[3, 5], help="Picard iterates l")
     parser.add_argument("--re", type=float, nargs="+", default=[100.0], help="by inflow peak")
-    parser.add_argument("--kind", choices=KINDS, default="steady")
-    parser.add_argument("--table", type=Path, default=Path("results/study.json"))
+    parser.add_argument(
+        "--kind",
+        choices=KINDS,
+        default="steady",
+        help="steady: rel_err of v_l; table1: a Table 1 row",
+    )
+    parser.add_argument(
+        "--table",
+        type=Path,
+        default=Path("results/study.json"),
+        help="JSON table, extended (a .csv beside it)",
+    )
     engine = parser.add_mutually_exclusive_group()
     engine.add_argument("--workers", type=int, help="ProcessPoolExecutor with N processes")
     engine.add_argument("--dask-local", type=int, metavar="N", help="dask LocalCluster of N")

@@ -275,9 +275,13 @@ def markdown(rows):
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--level", type=int, default=fem.DEFAULT_LEVEL)
-    parser.add_argument("--ells", type=int, nargs="+", default=[3, 5, 6, 7, 8, 10])
-    parser.add_argument("--out", type=Path, default=Path("results/table1.json"))
+    parser.add_argument("--level", type=int, default=fem.DEFAULT_LEVEL, help="mesh level")
+    parser.add_argument(
+        "--ells", type=int, nargs="+", default=[3, 5, 6, 7, 8, 10], help="Picard iterates l (rows)"
+    )
+    parser.add_argument(
+        "--out", type=Path, default=Path("results/table1.json"), help="JSON result file"
+    )
     parser.add_argument(
         "--gamma-factor",
         type=float,
