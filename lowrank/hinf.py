@@ -576,9 +576,9 @@ def hinf_norm(
 
     def factorize_delta(fn, *args, **kw):
         nonlocal extra
-        before = sum(int(getattr(p, "factorizations", 0)) for p in pencils)
+        before = sum(int(p.factorizations) for p in pencils)
         out = fn(*args, **kw)
-        extra += sum(int(getattr(p, "factorizations", 0)) for p in pencils) - before
+        extra += sum(int(p.factorizations) for p in pencils) - before
         return out
 
     stability = ()

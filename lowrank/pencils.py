@@ -36,21 +36,43 @@ __all__ = ["Pencil", "SparsePencil", "SaddlePointPencil", "LowRankUpdate", "fing
 
 @runtime_checkable
 class Pencil(Protocol):
-    """What a solver may ask of a pencil (see the module docstring)."""
+    """What a solver may ask of a pencil (see the module docstring).
+
+    Besides the members below, a pencil may have a ``fingerprint`` string identifying
+    its matrices; without one, `fingerprint` identifies it by products with a fixed
+    block.  ``isinstance(obj, Pencil)`` checks that the members exist, not their
+    meaning (tests/test_pencils.py checks that for the pencils of this module).
+
+    Attributes
+    ----------
+    n : int
+        Number of states: the row count of every block ``X`` the operations take.
+    factorizations : int
+        Sparse factorizations (or preconditioner setups) computed so far, never
+        decreasing; solvers report the difference over their run.  A pencil that
+        factorizes nothing (e.g. one with a closed-form inverse) says 0.
+    """
 
     n: int
+    factorizations: int
 
     def apply_A(self, X, trans=False):
-        """Return ``A X`` (``trans``: ``A^T X``)."""
+        """Return ``A X`` (``trans``: ``A^T X``), X of shape ``(n,)`` or ``(n, k)``."""
 
     def apply_E(self, X, trans=False):
-        """Return ``E X`` (``trans``: ``E^T X``)."""
+        """Return ``E X`` (``trans``: ``E^T X``), X of shape ``(n,)`` or ``(n, k)``."""
 
     def solve_shifted(self, shift, X, trans=False):
-        """Return ``(A + shift E)^{-1} X`` on the hidden manifold."""
+        """Return ``(A + shift E)^{-1} X`` on the hidden manifold, X's shape.
+
+        ``shift`` is a real or complex number, X real or complex of shape ``(n,)`` or
+        ``(n, k)``; ``trans`` solves with ``A^T + shift E^T`` (not conjugated).  A real
+        shift (also one of complex type with zero imaginary part) and a real X give a
+        real result: solvers hand it to real-arithmetic code such as ARPACK.
+        """
 
     def project(self, X, trans=False):
-        """Return ``Pi^T X`` (``trans``: ``Pi X``)."""
+        """Return ``Pi^T X`` (``trans``: ``Pi X``), X's shape; X itself for ODE-type pencils."""
 
 
 def digest(*parts):

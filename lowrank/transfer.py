@@ -204,7 +204,7 @@ class DescriptorSystem:
     """
 
     def __init__(self, pencil, B, C, D=None):
-        for name in ("n", "apply_A", "apply_E", "solve_shifted", "project"):
+        for name in ("n", "factorizations", "apply_A", "apply_E", "solve_shifted", "project"):
             if not hasattr(pencil, name):
                 raise TypeError(f"pencil has no attribute {name!r}: it must follow the protocol")
         self.pencil = pencil
@@ -228,7 +228,7 @@ class DescriptorSystem:
     @property
     def factorizations(self):
         """Sparse factorizations of the pencil so far."""
-        return int(getattr(self.pencil, "factorizations", 0))
+        return int(self.pencil.factorizations)
 
     def __sub__(self, other):
         return SystemSum([(1.0, self)]) - other

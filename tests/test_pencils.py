@@ -160,3 +160,103 @@ def test_singular_shift_raises():
     pencil = SparsePencil(None, sp.csr_matrix(np.diag(np.arange(1.0, N_V + 1))))
     with pytest.raises(np.linalg.LinAlgError, match="singular"):
         pencil.solve_shifted(-3.0, np.ones(N_V))
+
+
+# ----------------------------------------------------------------------------------------
+# A pencil written against the protocol only
+
+
+class DensePencil:
+    """Dense ``E``, ``A`` and one scipy LU per shift: nothing but the protocol."""
+
+    def __init__(self, E, A):
+        self.E, self.A = E, A
+        self.n = A.shape[0]
+        self.factorizations = 0
+        self._lu = {}
+
+    def apply_A(self, X, trans=False):
+        return (self.A.T if trans else self.A) @ X
+
+    def apply_E(self, X, trans=False):
+        return (self.E.T if trans else self.E) @ X
+
+    def solve_shifted(self, shift, X, trans=False):
+        # the protocol: a real shift (also as a complex number) solves in real arithmetic
+        key = complex(shift) if complex(shift).imag else complex(shift).real
+        if key not in self._lu:
+            self._lu[key] = sla.lu_factor(self.A + key * self.E)
+            self.factorizations += 1
+        return sla.lu_solve(self._lu[key], X, trans=1 if trans else 0)
+
+    def project(self, X, trans=False):
+        return X
+
+
+class WithoutFactorizations:
+    """The protocol as declared before ``factorizations`` was a member."""
+
+    def __init__(self, E, A):
+        self._dense = DensePencil(E, A)
+        self.n = self._dense.n
+
+    def __getattr__(self, name):
+        if name == "factorizations":
+            raise AttributeError(name)
+        return getattr(self._dense, name)
+
+
+def _stable_descriptor(n=30, seed=11):
+    """Dense SPD ``E`` and ``A = -(SPD) + skew``: every eigenvalue of (E, A) is stable."""
+    rng = np.random.default_rng(seed)
+    G, H, S = rng.standard_normal((3, n, n)) / np.sqrt(n)
+    E = np.eye(n) + G @ G.T
+    A = -(np.eye(n) + H @ H.T) + 3 * (S - S.T)
+    B = rng.standard_normal((n, 2))
+    C = rng.standard_normal((3, n))
+    return E, A, B, C
+
+
+def test_user_pencil_runs_the_solvers():
+    from lowrank import lradi, radi
+    from lowrank.hinf import hinf_norm
+    from lowrank.stability import stability
+    from lowrank.transfer import DescriptorSystem
+
+    E, A, B, C = _stable_descriptor()
+    ours = DensePencil(E, A)
+    assert isinstance(ours, Pencil)
+    reference = SparsePencil(sp.csr_matrix(E), sp.csr_matrix(A), backend="superlu")
+
+    def gram(result):
+        return result.Z @ result.Z.T
+
+    for solve in (
+        lambda p: lradi(p, B, tol=1e-11),
+        lambda p: radi(p, B, C, tol=1e-11),
+        lambda p: radi(p, B, C, trans=True, tol=1e-11),
+    ):
+        got, want = solve(ours), solve(reference)
+        assert got.converged and got.factorizations > 0
+        scale = np.abs(gram(want)).max()
+        np.testing.assert_allclose(gram(got), gram(want), atol=1e-8 * scale)
+    checked = stability(ours)
+    assert checked.stable and checked.factorizations > 0
+    np.testing.assert_allclose(checked.eigenvalues, stability(reference).eigenvalues, rtol=1e-8)
+    # Rayleigh quotients of Ritz vectors to the test's tol = 1e-4 (5e-6 measured)
+    exact = sla.eigvals(A, E)
+    assert checked.eigenvalues[0].real == pytest.approx(exact.real.max(), rel=2e-5)
+    norm = hinf_norm(DescriptorSystem(ours, B, C), rtol=1e-8)
+    want = hinf_norm(DescriptorSystem(reference, B, C), rtol=1e-8)
+    assert norm.norm == pytest.approx(want.norm, rel=1e-7)
+    assert norm.factorizations > 0
+
+
+def test_a_pencil_without_factorizations_is_refused():
+    from lowrank.transfer import DescriptorSystem
+
+    E, A, B, C = _stable_descriptor(8)
+    old = WithoutFactorizations(E, A)
+    assert not isinstance(old, Pencil)
+    with pytest.raises(TypeError, match="'factorizations'"):
+        DescriptorSystem(old, B, C)
