@@ -29,7 +29,7 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
 
-from .linsolve import ConvergenceError, shifted_solver
+from .linsolve import ConvergenceError, get_backend, shifted_solver
 
 __all__ = ["Pencil", "SparsePencil", "SaddlePointPencil", "LowRankUpdate", "fingerprint"]
 
@@ -160,13 +160,85 @@ def _check_shift(shift):
     return shift
 
 
+def _rebuild(cls, matrices, backend, cache_size):
+    """Unpickle a pencil of this module: construct it again from its matrices."""
+    return cls(*matrices, backend=backend, cache_size=cache_size)
+
+
 class _MatrixPencil:
-    """Products with the stored sparse matrices ``A`` and ``E``, shared by the pencils."""
+    """Products with the stored sparse matrices ``A`` and ``E``, shared by the pencils.
+
+    Pencils pickle as their matrices, backend and cache size; the receiving process
+    factorizes again (factorizations are process-local and often not picklable).
+    """
+
+    def __reduce__(self):
+        return _rebuild, (type(self), self._matrices(), self.backend, self.cache_size)
 
     @property
     def factorizations(self):
         """Number of sparse factorizations computed so far."""
         return self._solver.factorizations
+
+    @property
+    def cache_size(self):
+        """Factorizations of ``A + shift E`` kept for reuse.
+
+        Settable before the first shifted solve only (e.g. on a pencil just unpickled
+        in a worker that sees each shift once): a full cache does not shrink.
+        """
+        return self._solver.cache_size
+
+    @cache_size.setter
+    def cache_size(self, value):
+        if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
+            raise ValueError(f"cache_size must be a positive integer, got {value!r}")
+        if self.factorizations:
+            raise ValueError(
+                f"cache_size cannot change after factorizations ({self.factorizations} "
+                "so far): pass cache_size to the constructor"
+            )
+        self._solver.cache_size = int(value)
+
+    def block_diag(self, other, *, backend=None, cache_size=8):
+        """Return the pencil ``(diag(E, E_2), diag(A, A_2))`` of two uncoupled systems.
+
+        The result is a `SaddlePointPencil` constraining each block by its own ``J``
+        (``J = diag(J, J_2)``, an empty block for an ODE-type part) if either pencil has
+        one, else a `SparsePencil`; e.g. plant and controller of a closed loop.
+
+        Parameters
+        ----------
+        other : SparsePencil or SaddlePointPencil
+            The second block, of size ``n_2``.
+        backend, cache_size : optional
+            Of the new pencil (see its constructor; not inherited: a Krylov backend's
+            pressure matrices fit one block only).
+
+        Returns
+        -------
+        SparsePencil or SaddlePointPencil
+            Of size ``n + n_2``.
+        """
+        if not isinstance(other, _MatrixPencil):
+            raise TypeError(
+                "block_diag needs a SparsePencil or SaddlePointPencil (matrices to place "
+                f"on the diagonal), got {type(other).__name__}"
+            )
+        E = sp.block_diag([self.E, other.E], format="csr")
+        A = sp.block_diag([self.A, other.A], format="csr")
+        options = {"backend": backend, "cache_size": cache_size}
+        constraints = [getattr(part, "J", None) for part in (self, other)]
+        if all(J is None for J in constraints):
+            return SparsePencil(E, A, **options)
+        J = sp.block_diag(
+            [
+                sp.csr_matrix((0, part.n)) if J is None else J
+                for part, J in zip((self, other), constraints, strict=True)
+            ],
+            format="csr",
+        )
+        return SaddlePointPencil(E, A, J, **options)
 
     @cached_property
     def fingerprint(self):
@@ -197,6 +269,12 @@ class SparsePencil(_MatrixPencil):
         fastest installed direct solver.
     cache_size : int, optional
         Factorizations of ``A + shift E`` kept for reuse.
+
+    Attributes
+    ----------
+    backend : backend object
+        The backend the shifted solves use (``backend`` resolved by
+        :func:`lowrank.linsolve.get_backend`).
     """
 
     def __init__(self, E, A, *, backend=None, cache_size=8):
@@ -205,7 +283,11 @@ class SparsePencil(_MatrixPencil):
         self.A = _check_matrix("A", A, (n, n))
         self.E = sp.identity(n, format="csr") if E is None else _check_matrix("E", E, (n, n))
         self.dtype = np.dtype(float)
-        self._solver = shifted_solver(self.A, self.E, backend=backend, cache_size=cache_size)
+        self.backend = get_backend(backend)
+        self._solver = shifted_solver(self.A, self.E, backend=self.backend, cache_size=cache_size)
+
+    def _matrices(self):
+        return self.E, self.A
 
     def solve_shifted(self, shift, X, trans=False):
         """Return ``(A + shift E)^{-1} X`` (``trans``: ``(A + shift E)^{-T} X``)."""
@@ -242,6 +324,12 @@ class SaddlePointPencil(_MatrixPencil):
     cache_size : int, optional
         Factorizations of the bordered matrix kept for reuse.
 
+    Attributes
+    ----------
+    backend : backend object
+        The backend the shifted and projection solves use (``backend`` resolved by
+        :func:`lowrank.linsolve.get_backend`).
+
     Raises
     ------
     ValueError
@@ -258,12 +346,15 @@ class SaddlePointPencil(_MatrixPencil):
         self.J = _check_matrix("J", J, (J.shape[0], n))
         self.n_p = self.J.shape[0]
         self.dtype = np.dtype(float)
+        self.backend = get_backend(backend)
         zero = sp.csr_matrix((self.n_p, self.n_p))
         bordered = sp.bmat([[self.A, self.J.T], [self.J, zero]], format="csr")
         mass = sp.bmat([[self.E, None], [None, zero]], format="csr")
-        self._solver = shifted_solver(bordered, mass, backend=backend, nv=n, cache_size=cache_size)
+        self._solver = shifted_solver(
+            bordered, mass, backend=self.backend, nv=n, cache_size=cache_size
+        )
         self._projector = shifted_solver(
-            sp.bmat([[self.E, self.J.T], [self.J, zero]], format="csr"), backend=backend, nv=n
+            sp.bmat([[self.E, self.J.T], [self.J, zero]], format="csr"), backend=self.backend, nv=n
         )
         probe = np.random.default_rng(0).standard_normal(n + self.n_p)
         try:
@@ -276,6 +367,9 @@ class SaddlePointPencil(_MatrixPencil):
                 "have full row rank (remove redundant divergence rows, e.g. pin the "
                 f"pressure when no boundary is do-nothing): {err}"
             ) from err
+
+    def _matrices(self):
+        return self.E, self.A, self.J
 
     def _pad(self, X):
         return np.concatenate([X, np.zeros((self.n_p,) + X.shape[1:], X.dtype)])
@@ -321,10 +415,23 @@ class LowRankUpdate:
         self.dtype = np.dtype(float)
         self._smw = {}
 
+    def __reduce__(self):
+        # the parent pickles as it does; the capacitance cache is rebuilt on demand
+        return LowRankUpdate, (self.parent, self.U, self.V)
+
     @property
     def factorizations(self):
         """Number of sparse factorizations of the parent so far."""
         return self.parent.factorizations
+
+    @property
+    def cache_size(self):
+        """The parent's ``cache_size`` (AttributeError if it has none)."""
+        return self.parent.cache_size
+
+    @cache_size.setter
+    def cache_size(self, value):
+        self.parent.cache_size = value
 
     @cached_property
     def fingerprint(self):

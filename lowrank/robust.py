@@ -36,7 +36,7 @@ from scipy.optimize import brentq
 from ._checks import check_count, check_tolerance
 from .eigs import rightmost_eigenvalues
 from .hinf import hinf_norm
-from .pencils import LowRankUpdate, SaddlePointPencil, SparsePencil
+from .pencils import LowRankUpdate, SparsePencil
 from .radi import radi, riccati_fingerprint
 from .stability import require_stable, stability
 from .transfer import DescriptorSystem
@@ -790,31 +790,22 @@ def _block_pencil(pencil, controller):
     """The block-diagonal pencil of plant and controller, and the controller's update.
 
     Returns ``(parent, U_K, V_K)``: ``parent = (diag(E, E_K), diag(A, A_K0))`` with
-    ``J`` on the blocks it constrains, and the controller's own low-rank update
-    ``A_K = A_K0 - U_K V_K^T`` (empty for a dense controller: ``E_K = I``, ``A_K0 = A_K``).
+    ``J`` on the blocks it constrains (`SparsePencil.block_diag`), and the controller's
+    own low-rank update ``A_K = A_K0 - U_K V_K^T`` (empty for a dense controller:
+    ``E_K = I``, ``A_K0 = A_K``).
     """
-    if not isinstance(pencil, SaddlePointPencil | SparsePencil):
+    if not hasattr(pencil, "block_diag"):
         raise TypeError(
-            "closed loops are built on SparsePencil or SaddlePointPencil, got "
-            f"{type(pencil).__name__}"
+            "closed loops are built on pencils with block_diag (SparsePencil, "
+            f"SaddlePointPencil), got {type(pencil).__name__}"
         )
-    k = controller.order
     if isinstance(controller, FullOrderController):
-        base = controller.pencil.parent
-        if base is not pencil:
+        if controller.pencil.parent is not pencil:
             raise ValueError("a full-order controller must be built on the plant's pencil")
-        E_K, A_K, J_K = pencil.E, pencil.A, getattr(pencil, "J", None)
-        U_K, V_K = controller.pencil.U, controller.pencil.V
-    else:
-        E_K, A_K, J_K = sp.identity(k), sp.csr_matrix(controller.A), None
-        U_K = V_K = np.zeros((k, 0))
-    E = sp.block_diag([pencil.E, E_K], format="csr")
-    A = sp.block_diag([pencil.A, A_K], format="csr")
-    if isinstance(pencil, SaddlePointPencil):
-        J_K = sp.csr_matrix((0, k)) if J_K is None else J_K
-        J = sp.block_diag([pencil.J, J_K], format="csr")
-        return SaddlePointPencil(E, A, J), U_K, V_K
-    return SparsePencil(E, A), U_K, V_K
+        return pencil.block_diag(pencil), controller.pencil.U, controller.pencil.V
+    k = controller.order
+    dense = SparsePencil(None, sp.csr_matrix(controller.A))
+    return pencil.block_diag(dense), np.zeros((k, 0)), np.zeros((k, 0))
 
 
 def closed_loop_pencil(pencil, B, C, controller):

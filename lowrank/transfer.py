@@ -19,6 +19,7 @@ evaluated on many frequencies by the numba kernels of `lowrank._kernels`.
 
 from __future__ import annotations
 
+import pickle
 import uuid
 from dataclasses import dataclass
 
@@ -27,7 +28,6 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 
 from . import _kernels
-from .pencils import LowRankUpdate, SaddlePointPencil, SparsePencil
 
 __all__ = ["DenseSystem", "DescriptorSystem", "SystemSum", "FrequencySample"]
 
@@ -139,43 +139,18 @@ class DenseSystem:
 # Large sparse systems over a pencil
 
 
-def _backend_of(pencil):
-    # The pencils do not expose their backend; read it from the solver if it is there.
-    solver = getattr(pencil, "_solver", None)
-    return getattr(solver, "backend", None) or getattr(solver, "options", None)
-
-
-def _pencil_recipe(pencil):
-    """Return a picklable description of a pencil without its factorizations."""
-    if type(pencil) is SaddlePointPencil:
-        return ("saddle", (pencil.E, pencil.A, pencil.J), _backend_of(pencil))
-    if type(pencil) is SparsePencil:
-        return ("sparse", (pencil.E, pencil.A), _backend_of(pencil))
-    if type(pencil) is LowRankUpdate:
-        return ("lowrank", _pencil_recipe(pencil.parent), pencil.U, pencil.V)
-    return ("object", pencil)
-
-
-def _pencil_from_recipe(recipe):
-    # Workers see each frequency once: keep one factorization, not the default eight.
-    kind = recipe[0]
-    if kind == "saddle":
-        return SaddlePointPencil(*recipe[1], backend=recipe[2], cache_size=1)
-    if kind == "sparse":
-        return SparsePencil(*recipe[1], backend=recipe[2], cache_size=1)
-    if kind == "lowrank":
-        return LowRankUpdate(_pencil_from_recipe(recipe[1]), recipe[2], recipe[3])
-    return recipe[1]
-
-
 _WORKER_SYSTEMS = {}
 
 
-def _rebuild_system(token, recipe, B, C, D):
+def _rebuild_system(token, pickled_pencil, B, C, D):
     """Unpickle a DescriptorSystem; a worker process rebuilds each pencil once."""
     system = _WORKER_SYSTEMS.get(token)
     if system is None:
-        system = DescriptorSystem(_pencil_from_recipe(recipe), B, C, D)
+        pencil = pickle.loads(pickled_pencil)
+        if hasattr(pencil, "cache_size"):
+            # Workers see each frequency once: keep one factorization, not the default eight.
+            pencil.cache_size = 1
+        system = DescriptorSystem(pencil, B, C, D)
         system._token = token
         if len(_WORKER_SYSTEMS) >= 4:
             _WORKER_SYSTEMS.pop(next(iter(_WORKER_SYSTEMS)))
@@ -198,9 +173,10 @@ class DescriptorSystem:
 
     Notes
     -----
-    Systems pickle without their factorizations (pencils of this package are rebuilt
-    from their matrices in the receiving process), so they can be sent to the workers
-    of a concurrent.futures Executor.
+    Systems pickle with their pencil (those of this package pickle their matrices, not
+    their factorizations, and are rebuilt in the receiving process), so they can be
+    sent to the workers of a concurrent.futures Executor; the pencil is pickled with
+    the standard `pickle`, whatever the executor's serializer.
     """
 
     def __init__(self, pencil, B, C, D=None):
@@ -215,9 +191,11 @@ class DescriptorSystem:
 
     def __reduce__(self):
         """Pickle matrices, not factorizations (see the class notes)."""
+        # The pencil travels as bytes, unpickled (rebuilt and factorized) only by a
+        # worker that does not hold this system yet.
         return (
             _rebuild_system,
-            (self._token, _pencil_recipe(self.pencil), self.B, self.C, self.D),
+            (self._token, pickle.dumps(self.pencil), self.B, self.C, self.D),
         )
 
     @property

@@ -1,5 +1,7 @@
 """Conformance of every pencil kind with dense linear algebra."""
 
+import pickle
+
 import numpy as np
 import pytest
 import scipy.linalg as sla
@@ -260,3 +262,72 @@ def test_a_pencil_without_factorizations_is_refused():
     assert not isinstance(old, Pencil)
     with pytest.raises(TypeError, match="'factorizations'"):
         DescriptorSystem(old, B, C)
+
+
+# ----------------------------------------------------------------------------------------
+# Pickling and block diagonals
+
+
+@pytest.mark.parametrize("backend", DIRECT)
+@pytest.mark.parametrize("kind", KINDS)
+def test_pickle_keeps_matrices_not_factorizations(kind, backend):
+    E, A, J, U, V = _matrices(9)
+    pencil = _pencil(kind, E, A, J, U, V, backend)
+    pencil.cache_size = 3
+    X = np.random.default_rng(10).standard_normal((N_V, 2))
+    want = pencil.solve_shifted(-1 + 2j, X, True)  # a factorization in the pencil
+    again = pickle.loads(pickle.dumps(pencil))
+    assert type(again) is type(pencil) and again is not pencil
+    assert again.fingerprint == pencil.fingerprint
+    assert again.factorizations == 0 and again.cache_size == 3
+    root = again.parent if kind.endswith("update") else again
+    assert root.backend == (pencil.parent if kind.endswith("update") else pencil).backend
+    np.testing.assert_allclose(again.solve_shifted(-1 + 2j, X, True), want, rtol=1e-12)
+
+
+def test_cache_size_changes_only_before_factorizations():
+    E, A, J, U, V = _matrices(12)
+    pencil = SparsePencil(E, A, backend="superlu")
+    for bad in (0, -1, 1.5, True, "2"):
+        with pytest.raises(ValueError, match="positive integer"):
+            pencil.cache_size = bad
+    pencil.solve_shifted(-1.0, np.ones(N_V))
+    with pytest.raises(ValueError, match="after factorizations"):
+        pencil.cache_size = 1
+    assert pencil.cache_size == 8
+
+
+@pytest.mark.parametrize("first", ["sparse", "identity", "saddle"])
+@pytest.mark.parametrize("second", ["sparse", "saddle"])
+def test_block_diag(first, second):
+    E, A, J, U, V = _matrices(13)
+    E2, A2, J2, _, _ = _matrices(14)
+    one = _pencil(first, E, A, J, U, V, "superlu")
+    two = _pencil(second, E2, A2, J2, U, V, "superlu")
+    both = one.block_diag(two, backend="superlu")
+    constrained = "saddle" in (first, second)
+    assert type(both) is (SaddlePointPencil if constrained else SparsePencil)
+    assert both.n == 2 * N_V
+    X = np.random.default_rng(15).standard_normal((2 * N_V, 2))
+    for trans in (False, True):
+        got = both.solve_shifted(-1 + 3j, X, trans)
+        np.testing.assert_allclose(got[:N_V], one.solve_shifted(-1 + 3j, X[:N_V], trans))
+        np.testing.assert_allclose(got[N_V:], two.solve_shifted(-1 + 3j, X[N_V:], trans))
+    np.testing.assert_allclose(both.project(X)[N_V:], two.project(X[N_V:]))
+    if constrained:
+        assert both.n_p == sum(p.n_p for p in (one, two) if hasattr(p, "n_p"))
+    with pytest.raises(TypeError, match="block_diag needs a SparsePencil"):
+        one.block_diag(LowRankUpdate(two, U, V))
+
+
+def test_descriptor_system_rebuilds_the_pencil_with_one_factorization():
+    from lowrank.transfer import DescriptorSystem
+
+    E, A, J, U, V = _matrices(16)
+    B, C = U, V.T
+    system = DescriptorSystem(LowRankUpdate(SaddlePointPencil(E, A, J), U, V), B, C)
+    rebuild, args = system.__reduce__()
+    copy = rebuild(*pickle.loads(pickle.dumps(args)))
+    assert copy.pencil is not system.pencil and copy.pencil.cache_size == 1
+    assert copy.pencil.fingerprint == system.pencil.fingerprint
+    assert rebuild(*args) is copy  # a worker keeps the system of a token
