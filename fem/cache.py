@@ -42,6 +42,8 @@ from pathlib import Path
 
 import numpy as np
 
+from lowrank.errors import WakecontrolError
+
 __all__ = [
     "FORMAT",
     "CacheError",
@@ -73,7 +75,7 @@ _DAMAGE = (
 )
 
 
-class CacheError(ValueError):
+class CacheError(WakecontrolError, ValueError):
     """A cache file that cannot be used.
 
     Attributes

@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
+from lowrank.errors import WakecontrolError
 from lowrank.linsolve import DirectSolver
 
 from .cache import load, save
@@ -35,7 +36,7 @@ logger = logging.getLogger(__name__)
 _STEADY_VERSION = 2  # 2: checked files of fem.cache
 
 
-class NewtonError(RuntimeError):
+class NewtonError(WakecontrolError, RuntimeError):
     """Newton's method did not converge; carries the partial result.
 
     Attributes

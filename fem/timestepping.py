@@ -129,6 +129,7 @@ import numpy as np
 import scipy.linalg as la
 import scipy.sparse as sp
 
+from lowrank.errors import WakecontrolError
 from lowrank.linsolve import DirectSolver, get_backend
 
 from ._timekernels import ConvectionVector
@@ -157,7 +158,7 @@ _STROUHAL = 0.3
 _STEPS_PER_PERIOD = {"cnab2": 10, "sbdf2": 25, "trapezoidal": 10}
 
 
-class BlowUpError(FloatingPointError):
+class BlowUpError(WakecontrolError, FloatingPointError):
     """The solution became non-finite or exploded; the last checkpoint was kept.
 
     Attributes
@@ -389,7 +390,7 @@ def _factor(solver, K, backend):
     return solver
 
 
-class _OverflowError(FloatingPointError):
+class _OverflowError(WakecontrolError, FloatingPointError):
     """A step's right-hand side is not finite: the state it came from has blown up."""
 
 

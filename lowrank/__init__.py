@@ -1,6 +1,7 @@
 """Low-rank matrix equations and robust control on the pencil protocol."""
 
 from .adi import lradi
+from .errors import WakecontrolError
 from .newton import newton_adi
 from .pencils import LowRankUpdate, Pencil, SaddlePointPencil, SparsePencil
 from .radi import radi
@@ -32,6 +33,7 @@ __all__ = [
     "ConvergenceError",
     "ConvergenceWarning",
     "UnstableSystemError",
+    "WakecontrolError",
     "require_stable",
     "StabilityResult",
     "projection_shifts",

@@ -28,6 +28,7 @@ import scipy.sparse.linalg as spla
 
 from ._checks import check_tolerance
 from .eigs import rightmost_eigenvalues
+from .errors import WakecontrolError
 from .results import UnstableSystemError
 from .stability import require_stable
 from .transfer import DenseSystem, DescriptorSystem, SystemSum, sample_frequencies
@@ -46,7 +47,7 @@ logger = logging.getLogger(__name__)
 _EPS = np.finfo(float).eps
 
 
-class HinfConvergenceError(RuntimeError):
+class HinfConvergenceError(WakecontrolError, RuntimeError):
     """`hinf_norm` did not converge; ``.result`` holds the partial `HinfResult`."""
 
     def __init__(self, message, result):

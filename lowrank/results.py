@@ -7,6 +7,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .errors import WakecontrolError
+
 __all__ = [
     "LyapunovResult",
     "RiccatiResult",
@@ -127,7 +129,7 @@ class RiccatiResult:
         return float(self.residuals[-1]) if len(self.residuals) else 1.0
 
 
-class ConvergenceError(np.linalg.LinAlgError):
+class ConvergenceError(WakecontrolError, np.linalg.LinAlgError):
     """A solver stopped before reaching its tolerance; ``result`` holds what it had."""
 
     def __init__(self, message, result):
@@ -140,7 +142,7 @@ class ConvergenceError(np.linalg.LinAlgError):
         return type(self), (self.args[0], self.result)
 
 
-class UnstableSystemError(ValueError):
+class UnstableSystemError(WakecontrolError, ValueError):
     """A pencil or system has an eigenvalue on or right of the imaginary axis.
 
     ``result`` holds the `lowrank.stability.StabilityResult` that found it (None for
