@@ -17,7 +17,9 @@ def test_dfg_benchmark_writes_the_acceptance_record(tmp_path, capsys):
     for key in ("c_D", "c_L", "delta_p", "n_v", "n_p", "level", "timings"):
         assert key in record
     assert record["level"] == 0
-    assert abs(record["c_D"] / dfg.REFERENCE["2D-1"]["c_D"] - 1) < 5e-3
+    # level 0 measured: c_D 1.6e-4, delta_p 9.5e-4 relative to the DFG reference
+    assert abs(record["c_D"] / dfg.REFERENCE["2D-1"]["c_D"] - 1) < 5e-4
+    assert abs(record["delta_p"] / dfg.REFERENCE["2D-1"]["delta_p"] - 1) < 3e-3
     assert "c_D" in capsys.readouterr().out
 
 

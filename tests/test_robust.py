@@ -206,12 +206,11 @@ def test_coprime_perturbation_matches_dense(plant, gamma_result):
     X, Y = dense_pair(A, B, C, pair.beta)
     L = pair.beta * Y @ C.T
     B_NM = np.hstack([B, -L])
-    n = len(A)
     A_diff = sla.block_diag(A_exact - L @ C, A - L @ C)
     dense = dense_hinf_norm(
         A_diff, np.vstack([B_NM, B_NM]), np.hstack([C, -C]), np.zeros((C.shape[0], B_NM.shape[1]))
     ).norm
-    assert n == len(A)
+    assert dense > 0.01  # 0.089: the two realizations differ, the comparison tests Delta
     assert ours == pytest.approx(dense, rel=1e-6)
 
 
