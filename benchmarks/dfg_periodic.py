@@ -143,7 +143,7 @@ def spun_up(model, steady, *, spinup, dt=SPINUP_DT, size=1e-2, seed=0):
 def run(
     level,
     *,
-    scheme="cnab2",
+    scheme="sbdf2",
     dt=0.005,
     spinup=8.0,
     spinup_dt=SPINUP_DT,
@@ -154,7 +154,8 @@ def run(
 ):
     """Return the 2D-2 record of one level, scheme and time step.
 
-    A scheme that blows up gives a record with ``"blew_up"`` (the time) and no values.
+    ``scheme`` defaults to ``fem.timestepping.simulate``'s, ``"sbdf2"``.  A scheme that
+    blows up gives a record with ``"blew_up"`` (the time) and no values.
     """
     params = fem.FlowParameters(nu=REFERENCE["nu"], U_max=REFERENCE["U_max"])
     model = fem.cylinder_wake(level, params)
