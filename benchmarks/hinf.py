@@ -92,6 +92,17 @@ def sweep(G, omegas, *, executor=None, workers=None):
     )
 
 
+def _without_stability(system, args, executor):
+    """``hinf_norm`` of the same system without the stability test: what the test adds."""
+    result = hinf_norm(
+        system(), rtol=args.rtol, executor=executor, workers=args.workers, check_stability=False
+    )
+    return {
+        "seconds_without_stability_test": result.seconds,
+        "factorizations_without_stability_test": result.factorizations,
+    }
+
+
 def _record(case, n, G, result, sweep_result, **extra):
     rel = abs(result.norm - sweep_result.norm) / sweep_result.norm if sweep_result else None
     out = {
@@ -122,7 +133,13 @@ def _record(case, n, G, result, sweep_result, **extra):
     print(
         f"[{case}] n={n}: ||G|| = {result.norm:.10g} at w = {result.peak_frequency:.8g}, "
         f"{result.factorizations} factorizations, {result.seconds:.1f} s (stability test "
-        f"{out['stability_factorizations']} factorizations, {out['stability_seconds']:.1f} s)"
+        f"{out['stability_factorizations']} factorizations, {out['stability_seconds']:.1f} s"
+        + (
+            f"; without it {extra['seconds_without_stability_test']:.1f} s"
+            if "seconds_without_stability_test" in extra
+            else ""
+        )
+        + ")"
         + (
             f"; sweep {sweep_result.norm:.10g} ({sweep_result.factorizations} factorizations,"
             f" {sweep_result.seconds:.1f} s), relative difference {rel:.2e}"
@@ -206,6 +223,7 @@ def case_picard(args, executor):
         return G1 - G2
 
     result = hinf_norm(system(), rtol=args.rtol, executor=executor, workers=args.workers)
+    baseline = _without_stability(system, args, executor)
     sw = None
     if args.large_sweep_points:
         print(f"[picard] sweep of {args.large_sweep_points} points ...", flush=True)
@@ -225,6 +243,7 @@ def case_picard(args, executor):
         Re=args.re,
         step=args.step,
         rel_err=float(states.rel_err[args.step]),
+        **baseline,
     )
 
 
@@ -262,6 +281,7 @@ def case_coprime(args, executor):
         )
 
     result = hinf_norm(system(), rtol=args.rtol, executor=executor, workers=args.workers)
+    baseline = _without_stability(system, args, executor)
     sw = None
     if args.large_sweep_points:
         print(f"[coprime] sweep of {args.large_sweep_points} points ...", flush=True)
@@ -282,6 +302,7 @@ def case_coprime(args, executor):
         step=args.coprime_step,
         radi_seconds=t_radi,
         rel_err=float(states.rel_err[args.coprime_step]),
+        **baseline,
     )
 
 
