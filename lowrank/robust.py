@@ -51,6 +51,8 @@ __all__ = [
     "central_controller",
     "full_order_central_controller",
     "mcfarlane_glover_controller",
+    "RobustController",
+    "robust_controller",
     "coprime_factors",
     "coprime_perturbation",
     "closed_loop_pencil",
@@ -718,6 +720,105 @@ def mcfarlane_glover_controller(pencil, B, C, lqg, gamma, *, order=None, thresho
     B_K = gamma**2 * (Linv * S)[:, None] * C_r.T
     controller = Controller(A_r - B_r @ (B_r.T * S) + B_K @ C_r, B_K, B_r.T * S)
     return _verified(pencil, B, C, controller, "McFarlane-Glover controller")
+
+
+@dataclass(frozen=True)
+class RobustController:
+    """The robust controller of `robust_controller` and what it was designed from.
+
+    Attributes
+    ----------
+    gamma : GammaResult
+        The gamma search: the optimal gamma, ``gamma_MG``, their pairs.
+    pair : RiccatiPair
+        The normalized H-inf pair at the controller's gamma
+        ``gamma_factor * max(gamma_MG, gamma_opt)``, solved to ``tol``.
+    controller : Controller
+        Its central controller, reduced by balanced truncation.
+    """
+
+    gamma: GammaResult
+    pair: RiccatiPair
+    controller: Controller
+
+
+def robust_controller(
+    pencil,
+    B,
+    C,
+    *,
+    gamma_factor=1.05,
+    tol=1e-10,
+    gamma_rtol=1e-4,
+    pairs=None,
+    order=None,
+    **options,
+):
+    r"""Design the robust central controller of a plant, reduced by balanced truncation.
+
+    The recipe of Benner & Heiland, Section 4 (the normalized H-inf pair (4), (5) and the
+    central controller of McFarlane & Glover 1990): the optimal gamma of the pair
+    (`optimal_gamma`), then the pair at
+
+    .. math:: \gamma_K = f \max(\gamma_{MG}, \gamma_{opt}),
+
+    above both the McFarlane-Glover value ``sqrt(1 + rho(X2 Y2))`` and the optimum (at
+    the optimum ``(I - gamma^-2 Y X)^{-1}`` is singular, hence the factor ``f > 1``),
+    and its central controller (`central_controller`).  The search's first pair is at
+    ``f gamma_MG``, which is ``gamma_K`` whenever ``gamma_MG >= gamma_opt``: that pair is
+    then continued from the search's tolerance to ``tol`` rather than solved anew.
+
+    Parameters
+    ----------
+    pencil : Pencil
+    B : (n, m) ndarray
+    C : (p, n) ndarray
+    gamma_factor : float
+        ``f``, finite and larger than 1.
+    tol : float
+        Relative residual of the control equations of the returned pairs, in (0, 1)
+        (filters to ``tol / 100``, see `riccati_pair`).
+    gamma_rtol : float
+        Relative accuracy of the optimal gamma, in (0, 1).
+    pairs : MutableMapping, optional
+        Memo of solved pairs keyed by gamma (see `optimal_gamma`), read and extended with
+        the controller's pair.
+    order : int, optional
+        Controller order (default: the largest whose reduced loop is stable, see
+        `central_controller`).
+    **options
+        Passed to `lowrank.radi.radi`.
+
+    Returns
+    -------
+    RobustController
+
+    Raises
+    ------
+    ValueError
+        For a ``gamma_factor`` that is not a finite number larger than 1, and as
+        `optimal_gamma` and `central_controller`.
+    UnstableSystemError
+        If the controller does not stabilize the plant (global test of the loop).
+    """
+    if isinstance(gamma_factor, bool) or not (
+        isinstance(gamma_factor, numbers.Real) and 1 < gamma_factor < np.inf
+    ):
+        raise ValueError(
+            f"gamma_factor must be a finite number larger than 1 (at the optimal gamma the "
+            f"central controller does not exist), got {gamma_factor!r}"
+        )
+    pairs = {} if pairs is None else pairs
+    gamma = optimal_gamma(
+        pencil, B, C, rtol=gamma_rtol, tol=tol, first=gamma_factor, pairs=pairs, **options
+    )
+    gamma_K = gamma_factor * max(gamma.gamma_mg, gamma.gamma)
+    searched = pairs.get(gamma_K)
+    pair = riccati_pair(pencil, B, C, gamma=gamma_K, tol=tol, resume=searched, **options)
+    if pair is not searched:
+        pairs[gamma_K] = pair
+    controller = central_controller(pencil, B, C, pair, order=order)
+    return RobustController(gamma, pair, controller)
 
 
 # ----------------------------------------------------------------------------------------

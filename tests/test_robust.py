@@ -20,6 +20,7 @@ from lowrank.robust import (
     mcfarlane_glover_controller,
     optimal_gamma,
     riccati_pair,
+    robust_controller,
     robustness_margin,
 )
 
@@ -115,6 +116,40 @@ def test_central_controller_matches_dense(plant, gamma_result):
     assert ours.real.max() < 0
     lam = closed_loop_eigenvalues(pencil, B, C, K, k=4)
     assert lam.eigenvalues[0].real == pytest.approx(ours.real.max(), rel=1e-6)
+
+
+def test_robust_controller_is_the_central_controller_of_the_search(plant):
+    A, B, C, pencil = plant
+    memo = {}
+    result = robust_controller(pencil, B, C, gamma_factor=1.05, pairs=memo)
+    search = optimal_gamma(pencil, B, C, first=1.05)
+    assert result.gamma.gamma == pytest.approx(search.gamma, rel=1e-12)
+    assert result.gamma.gamma_mg == pytest.approx(search.gamma_mg, rel=1e-12)
+    gamma_K = 1.05 * max(search.gamma_mg, search.gamma)
+    assert result.pair.gamma == pytest.approx(gamma_K, rel=1e-12)
+    # the controller's pair is the search's first one, continued: no pair solved anew
+    assert memo[result.pair.gamma] is result.pair and len(memo) == len(result.gamma.evaluations)
+    assert result.pair.control.rel_residual <= 1e-10
+    assert result.pair.filter.rel_residual <= 1e-12
+    K = result.controller
+    dense_loop = loop_matrix(A, B, C, *dense_central(A, B, C, result.pair.gamma))
+    dense = np.sort_complex(np.linalg.eigvals(dense_loop))
+    ours = np.sort_complex(np.linalg.eigvals(loop_matrix(A, B, C, K.A, K.B, K.C)))
+    assert K.order == len(A)
+    np.testing.assert_allclose(ours, dense, rtol=1e-6, atol=1e-8)
+    # a second design from the memo reuses the pair (its search the refined pairs)
+    again = robust_controller(pencil, B, C, pairs=memo, order=2)
+    assert again.pair is result.pair
+    assert again.gamma.gamma == pytest.approx(result.gamma.gamma, rel=1e-4)
+    reduced = central_controller(pencil, B, C, result.pair, order=2)
+    np.testing.assert_array_equal(again.controller.A, reduced.A)
+
+
+@pytest.mark.parametrize("factor", [1.0, 0.9, np.inf, np.nan, True, "1.1"])
+def test_robust_controller_refuses_a_factor_not_above_one(plant, factor):
+    _, B, C, pencil = plant
+    with pytest.raises(ValueError, match="gamma_factor must be a finite number larger than 1"):
+        robust_controller(pencil, B, C, gamma_factor=factor)
 
 
 def test_margins_match_dense(plant, gamma_result):
