@@ -1,0 +1,248 @@
+"""The tables of recorded results in ``docs/*.md``, rendered from ``benchmarks/recorded``.
+
+A table block of a Markdown page is the text between two HTML comments, each alone on
+its line::
+
+    <!-- table: table1_level2 -->
+    | l | rel_err (paper) | ... |
+    <!-- end table -->
+
+It holds what ``benchmarks/recorded/table1_level2.json`` gives, rendered by the function
+of the file's kind, which is read from the file's keys:
+
+- ``benchmarks.table1 --out`` (``rows``, ``options``): Table 1 by
+  :func:`benchmarks.table1.markdown`;
+- ``benchmarks.mac --out`` (``cells``, ``runs``): per backend the method the shifted
+  solves ended on, RADI steps, rank, factorizations, CPU seconds and residual;
+- ``benchmarks.hinf --out`` (``cases``, ``settings``): per case the H-inf norm, its peak
+  frequency, factorizations and seconds with and without the global stability test.
+
+``python -m benchmarks.report`` rewrites every block of every page; ``--check`` writes
+nothing, prints each block that differs from its file (with a diff) and exits with
+status 1.  A block naming no recorded file, an unterminated block or a file of no known
+kind is an error (status 2).
+
+Usage::
+
+    python -m benchmarks.report [--check] [--docs DIR] [--recorded DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import difflib
+import json
+import re
+import sys
+from pathlib import Path
+
+from benchmarks.table1 import markdown as table1_markdown
+
+__all__ = ["ReportError", "hinf_table", "mac_table", "render", "table1_table", "update"]
+
+ROOT = Path(__file__).resolve().parents[1]
+DOCS = ROOT / "docs"
+RECORDED = Path(__file__).resolve().parent / "recorded"
+
+_START = re.compile(r"<!-- table: ([A-Za-z0-9_.-]+) -->")
+_END = "<!-- end table -->"
+
+
+class ReportError(ValueError):
+    """A page's table markers or a recorded file that no table can be rendered from."""
+
+
+def table1_table(result):
+    """Table 1 of a ``benchmarks.table1`` result (``{"rows": [...], ...}``)."""
+    return table1_markdown(result["rows"])
+
+
+def _seconds(value):
+    """Seconds to the digits a timing on 2 shared cores supports (6.2, 18.3, 227)."""
+    return f"{value:.1f}" if value < 100 else f"{value:.0f}"
+
+
+def mac_table(result):
+    """One row per backend of a ``benchmarks.mac`` result (``{"runs": [...], ...}``)."""
+    lines = [
+        "| backend | ended on | RADI steps | rank | factorizations | CPU s | rel. residual |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for run in result["runs"]:
+        if "error" in run:
+            lines.append(
+                f"| {run['backend']} | failed: {run['error']} | | | | "
+                f"{_seconds(run['cpu_seconds'])} | |"
+            )
+            continue
+        lines.append(
+            f"| {run['backend']} | {run['method']} | {run['steps']} | {run['rank']} "
+            f"| {run['factorizations']} | {_seconds(run['cpu_seconds'])} "
+            f"| {run['rel_residual']:.1e} |"
+        )
+    return "\n".join(lines)
+
+
+def _with_without(case, key, fmt):
+    """``"with / without"`` the stability test, or the one value a case recorded."""
+    text = fmt(case[key])
+    without = case.get(f"{key}_without_stability_test")
+    return text if without is None else f"{text} / {fmt(without)}"
+
+
+def hinf_table(result):
+    """One row per case of a ``benchmarks.hinf`` result (``{"cases": [...], ...}``)."""
+    lines = [
+        "| case | n | norm | peak frequency | factorizations, with / without stability test "
+        "| seconds, with / without stability test |",
+        "|---|---|---|---|---|---|",
+    ]
+    for case in result["cases"]:
+        lines.append(
+            f"| {case['case']} | {case['n']:,} | {case['norm']:.9g} "
+            f"| {case['peak_frequency']:.6g} | {_with_without(case, 'factorizations', str)} "
+            f"| {_with_without(case, 'seconds', _seconds)} |"
+        )
+    return "\n".join(lines)
+
+
+#: The keys that identify a recorded file's kind, and its renderer.
+KINDS = (
+    ({"rows", "options"}, table1_table),
+    ({"cells", "runs"}, mac_table),
+    ({"cases", "settings"}, hinf_table),
+)
+
+
+def _gfm_cells(table):
+    """Norm bars ``||x||`` as ``‖x‖``: a ``|`` inside a cell splits it in GitHub Markdown."""
+    return re.sub(r"\|\|([^|\s]+)\|\|", r"‖\1‖", table)
+
+
+def render(name, recorded=RECORDED):
+    """Return the Markdown table of the recorded file ``recorded / (name + ".json")``.
+
+    Raises
+    ------
+    ReportError
+        The file is missing, no JSON, of no known kind or lacks a key its kind needs.
+    """
+    path = Path(recorded) / f"{name}.json"
+    if not path.is_file():
+        known = sorted(p.stem for p in Path(recorded).glob("*.json"))
+        raise ReportError(
+            f"table {name!r}: no recorded result {path} (recorded: {', '.join(known) or 'none'}); "
+            f"write it with the benchmark's --out {path} or fix the table's name"
+        )
+    try:
+        result = json.loads(path.read_text())
+    except json.JSONDecodeError as err:
+        raise ReportError(f"table {name!r}: {path} is no JSON ({err})") from err
+    for keys, renderer in KINDS:
+        if isinstance(result, dict) and keys <= result.keys():
+            try:
+                return _gfm_cells(renderer(result))
+            except (KeyError, TypeError) as err:
+                raise ReportError(
+                    f"table {name!r}: {path} lacks {err} that {renderer.__name__} needs; "
+                    "rerun the benchmark that wrote it"
+                ) from err
+    raise ReportError(
+        f"table {name!r}: {path} is no result of benchmarks.table1, .mac or .hinf "
+        f"(top-level keys {sorted(result) if isinstance(result, dict) else type(result)})"
+    )
+
+
+def update(text, page="page", recorded=RECORDED):
+    """Return ``text`` with every table block rendered afresh, and the blocks that changed.
+
+    Parameters
+    ----------
+    text : str
+        A Markdown page.
+    page : str or Path
+        Its name in error messages.
+    recorded : Path
+        The directory of the recorded JSON files.
+
+    Returns
+    -------
+    new : str
+        The page with each block's lines replaced by :func:`render` of its name.
+    changed : list of (str, int, str)
+        Per block that differs: its name, the line number of its start marker and a
+        unified diff of its old against its new table.
+    """
+    lines = text.splitlines(keepends=True)
+    out, changed = [], []
+    i = 0
+    while i < len(lines):
+        line = lines[i]
+        out.append(line)
+        i += 1
+        start = _START.fullmatch(line.strip())
+        if start is None:
+            if line.strip() == _END:
+                raise ReportError(f"{page}:{i}: {_END} without a table marker before it")
+            if line.lstrip().startswith("<!-- table"):
+                raise ReportError(
+                    f"{page}:{i}: malformed table marker {line.strip()!r}; "
+                    "write <!-- table: NAME --> with NAME a file stem of benchmarks/recorded"
+                )
+            continue
+        name, first = start.group(1), i
+        while i < len(lines) and lines[i].strip() != _END:
+            if _START.fullmatch(lines[i].strip()):
+                raise ReportError(f"{page}:{i + 1}: table block {name!r} (line {first}) not ended")
+            i += 1
+        if i == len(lines):
+            raise ReportError(f"{page}:{first}: table block {name!r} has no {_END}")
+        old = "".join(lines[first:i])
+        new = render(name, recorded) + "\n"
+        if new != old:
+            diff = difflib.unified_diff(
+                old.splitlines(), new.splitlines(), "in the page", f"from {name}.json", lineterm=""
+            )
+            changed.append((name, first, "\n".join(diff)))
+        out += [new, lines[i]]
+        i += 1
+    return "".join(out), changed
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--check",
+        action="store_true",
+        help="write nothing; exit with status 1 when a table differs from its recorded file",
+    )
+    parser.add_argument("--docs", type=Path, default=DOCS, help="directory of the *.md pages")
+    parser.add_argument(
+        "--recorded", type=Path, default=RECORDED, help="directory of the recorded *.json files"
+    )
+    args = parser.parse_args(argv)
+    pages = sorted(args.docs.glob("*.md"))
+    if not pages:
+        parser.error(f"no *.md pages in {args.docs}")
+    differing = 0
+    for page in pages:
+        text = page.read_text()
+        try:
+            new, changed = update(text, page, args.recorded)
+        except ReportError as err:
+            parser.error(str(err))
+        for name, line, diff in changed:
+            verb = "differs from" if args.check else "rewritten from"
+            print(f"{page}:{line}: table {name} {verb} {args.recorded / name}.json")
+            if args.check:
+                print(diff)
+        differing += len(changed)
+        if changed and not args.check:
+            page.write_text(new)
+    if args.check and differing:
+        print(f"{differing} table(s) differ; run python -m benchmarks.report to rewrite them")
+        sys.exit(1)
+
+
+if __name__ == "__main__":
+    main()
