@@ -478,6 +478,314 @@ def _as_sum(G):
     )
 
 
+def _check_frequencies(frequencies):
+    """Return the seed frequencies as a flat float array (None stays None)."""
+    if frequencies is None:
+        return None
+    grid = np.asarray(frequencies, dtype=float).ravel()
+    bad = grid[(grid < 0) | ~np.isfinite(grid)]
+    if bad.size:
+        raise ValueError(
+            f"frequencies must be finite and nonnegative, got {float(bad[0])}; pass angular "
+            "frequencies w >= 0 (the method samples G(i w) at them)"
+        )
+    return grid
+
+
+def _stability_and_poles(pencils, check_stability, *, eigenvalues):
+    """The global stability test of every pencil and its eigenvalues nearest the origin.
+
+    Parameters
+    ----------
+    pencils : list of Pencil
+    check_stability : bool or dict
+        As in `hinf_norm`.
+    eigenvalues : bool
+        Whether to compute the eigenvalues.
+
+    Returns
+    -------
+    stability : tuple of StabilityResult
+    lam : (k,) complex ndarray
+        Empty unless ``eigenvalues``.
+    factorizations : int
+        Sparse factorizations of both.
+    """
+
+    def factorizations():
+        return sum(int(p.factorizations) for p in pencils)
+
+    before = factorizations()
+    stability = ()
+    if check_stability:
+        options = check_stability if isinstance(check_stability, dict) else {}
+        stability = tuple(require_stable(p, "the system's pencil", **options) for p in pencils)
+    lam = np.zeros(0, dtype=complex)
+    if eigenvalues:
+        lam = np.concatenate([_eigenvalues_near(p, 0.0) for p in pencils])
+    return stability, lam, factorizations() - before
+
+
+def _seeds(lam, grid, *, grid_points, pole_seeds):
+    """Return the seed frequencies and the floor below which a frequency is the origin.
+
+    Parameters
+    ----------
+    lam : (k,) complex ndarray
+        Eigenvalues of the pencils near the origin.
+    grid : (g,) ndarray or None
+        Given seed frequencies; None for a log grid from ``|lambda_min| / 10`` to
+        ``1e3 |lambda_max|`` with ``grid_points`` points.
+    grid_points, pole_seeds : int
+
+    Returns
+    -------
+    seeds : (s,) ndarray
+        The imaginary parts of the ``pole_seeds`` least damped eigenvalues and the grid,
+        ascending, without duplicates.
+    w_floor : float
+    """
+    complex_lam = lam[lam.imag > 0]
+    damping = np.abs(complex_lam.real) / np.abs(complex_lam)
+    pole_w = np.abs(complex_lam[np.argsort(damping)][:pole_seeds].imag)
+    if grid is None:
+        mags = np.abs(lam)
+        lo, hi = (mags.min() / 10, mags.max() * 1e3) if mags.size else (1e-2, 1e3)
+        grid = np.geomspace(lo, hi, grid_points) if grid_points else np.zeros(0)
+    else:
+        pos = grid[grid > 0]
+        lo = pos.min() if pos.size else 1.0
+    # Frequencies this far below the lowest seed are the origin (dense peaks at w = 0
+    # come out as tiny positive numbers).
+    return np.unique(np.concatenate([pole_w, grid])), 1e-8 * lo
+
+
+class _Samples:
+    """The full model's samples ``G(i w)`` and the projection bases they extend.
+
+    Every new sample extends the bases of every term by its ``V``- and ``W``-vectors, so
+    the reduced model interpolates ``G`` and the derivative of ``sigma_max`` at every
+    sample (two-sided Hermite interpolation).
+
+    Parameters
+    ----------
+    G : SystemSum
+    directions : int
+        Leading singular directions interpolated per sample.
+    w_floor : float
+        Frequencies at or below it are sampled as the origin.
+    executor : concurrent.futures.Executor or None
+        Evaluates batches of frequencies.
+    workers : int or None
+        Chunks per batch.
+    factorizations : int
+        Sparse factorizations made before the first sample (stability tests, eigenvalues).
+
+    Attributes
+    ----------
+    bases : list of _TermBasis
+        One pair of bases ``V, W`` per term of ``G``.
+    """
+
+    def __init__(self, G, *, directions, w_floor, executor, workers, factorizations):
+        self.G, self.directions, self.w_floor = G, directions, w_floor
+        self.executor, self.workers = executor, workers
+        self.bases = [_TermBasis(sign, term) for sign, term in G.terms]
+        self._samples = {}  # omega -> FrequencySample, in the order sampled
+        self._factorizations = factorizations
+
+    @property
+    def factorizations(self):
+        """int: sparse factorizations so far, those of workers included."""
+        return self._factorizations + sum(s.factorizations for s in self._samples.values())
+
+    @property
+    def omegas(self):
+        """(k,) ndarray: the sampled frequencies, in the order sampled."""
+        return np.array(list(self._samples))
+
+    def known(self, w, rel=1e-12):
+        """Whether ``w`` is within ``rel`` (relative) of a sampled frequency."""
+        return any(abs(w - v) <= rel * abs(w) + self.w_floor for v in self._samples)
+
+    def sample(self, omegas, batch=True):
+        """Sample the full model at the new ones of ``omegas`` and extend the bases.
+
+        Parameters
+        ----------
+        omegas : (k,) array_like
+        batch : bool
+            Evaluate through the executor (False for single frequencies).
+
+        Returns
+        -------
+        list of FrequencySample
+            The new samples, in the order of ``omegas``.
+        """
+        omegas = [0.0 if w <= self.w_floor else float(w) for w in np.atleast_1d(omegas)]
+        omegas = [w for w in dict.fromkeys(omegas) if not self.known(w)]
+        if not omegas:
+            return []
+        new = sample_frequencies(
+            self.G,
+            np.array(omegas),
+            directions=self.directions,
+            executor=self.executor if batch else None,
+            workers=self.workers,
+        )
+        for s in new:
+            self._samples[s.omega] = s
+            for basis, x, w in zip(self.bases, s.right, s.left, strict=True):
+                basis.extend(x, w)
+        return new
+
+    def best(self):
+        """FrequencySample: the one of largest ``sigma_max``."""
+        return max(self._samples.values(), key=lambda s: s.sigma_max)
+
+    def nearest(self, w):
+        """FrequencySample: the one nearest ``w``."""
+        return min(self._samples.values(), key=lambda s: abs(s.omega - w))
+
+    def ascending(self):
+        """Return the sampled frequencies ascending, ``(k,)``, and ``sigma_max`` there."""
+        ws = np.array(sorted(self._samples))
+        return ws, np.array([self._samples[w].sigma_max for w in ws])
+
+    def reduced(self):
+        """DenseSystem: the reduced model of ``G`` on the current bases."""
+        return _reduced_system(self.bases, self.G.D)
+
+
+@dataclass(frozen=True)
+class _Greedy:
+    """Outcome of `_subspace_iteration` (see `HinfResult` for the fields)."""
+
+    iterations: int
+    converged: bool
+    reduced_norm: float
+    relative_gap: float
+    history: tuple
+
+
+def _subspace_iteration(samples, *, rtol, maxiter, secondary_ratio):
+    """Steps 3 and 4 of `hinf_norm`: sample the full model at the reduced model's peak.
+
+    Stops when the full and reduced values there agree to ``rtol`` and the reduced
+    model's other local maxima above ``secondary_ratio`` times the best sample have been
+    sampled too.
+
+    Returns
+    -------
+    _Greedy
+    """
+    D = samples.G.D
+    history, checked = [], set()
+    gamma_r, gap = np.nan, np.inf
+    converged = False
+    it = 0
+    for it in range(1, maxiter + 1):
+        reduced = samples.reduced()
+        # The samples start the level set: the reduced model interpolates there, so its
+        # norm is at least the best full value even if a crossing is lost in round-off.
+        red = _level_set(
+            reduced, rtol=min(1e-2 * rtol, 1e-10), require_stable=False, extra=samples.omegas
+        )
+        w_r, gamma_r = red.peak_frequency, red.norm
+        if np.isfinite(w_r):
+            new = samples.sample([w_r], batch=False)
+            f = (new[0] if new else samples.nearest(w_r)).sigma_max
+        else:
+            f = float(np.linalg.norm(D, 2))
+        best = samples.best().sigma_max
+        gap = abs(gamma_r - f) / max(f, 1e-300)
+        history.append((float(w_r), float(gamma_r), float(f)))
+        logger.info(
+            "hinf iteration %d: reduced order %d, reduced peak %.6g at w = %.6g, full "
+            "%.6g, gap %.2e, best %.10g, factorizations %d",
+            it,
+            reduced.n,
+            gamma_r,
+            w_r,
+            f,
+            gap,
+            best,
+            samples.factorizations,
+        )
+        if gap > rtol:
+            continue
+        # The reduced model may be wrong away from its samples: check its other peaks.
+        cands = [
+            w
+            for w, _ in _peaks_above(reduced, secondary_ratio * best)
+            if not samples.known(w, rel=1e-6) and w not in checked
+        ]
+        if not cands:
+            converged = True
+            break
+        checked.update(cands)
+        found = samples.sample(np.array(cands))
+        logger.info(
+            "hinf: checked %d secondary peaks of the reduced model, full values %s",
+            len(found),
+            ", ".join(f"{s.sigma_max:.6g} at {s.omega:.6g}" for s in found),
+        )
+    return _Greedy(it, converged, float(gamma_r), float(gap), tuple(history))
+
+
+def _polish(samples, reduced, *, rtol, steps):
+    """Newton steps for the peak of ``sigma_max`` on the full model, from the best sample.
+
+    The first derivative is the full model's (from the sample's factorization), the
+    second the Hermite-interpolating ``reduced`` model's (central differences).  Stops
+    when the predicted gain is below ``0.1 rtol`` or a step does not increase the value.
+    """
+    for _ in range(steps):
+        s = samples.best()
+        w, f, f1 = s.omega, s.sigma_max, s.derivative
+        if w == 0 or not np.isfinite(f1):
+            return
+        h = 1e-4 * w
+        v = reduced.sigma_max(np.array([w - h, w, w + h]))
+        f2 = (v[0] - 2 * v[1] + v[2]) / h**2
+        if not f2 < 0:
+            return
+        step = -f1 / f2
+        if -(f1**2) / (2 * f2) <= 0.1 * rtol * f or w + step <= 0:
+            return
+        new = samples.sample([w + step], batch=False)
+        if not new or new[0].sigma_max <= f:
+            return
+        logger.info("hinf polish: %.10g at w = %.10g", new[0].sigma_max, new[0].omega)
+
+
+def _hinf_result(samples, greedy, *, reduced_order, stability, seconds):
+    """The `HinfResult` at the best sample, or at infinity if ``sigma_max(D)`` is larger."""
+    s = samples.best()
+    norm, w, u, v = s.sigma_max, s.omega, s.U[:, 0], s.Vh[0].conj()
+    U, sigma_d, Vh = np.linalg.svd(samples.G.D)
+    if sigma_d.size and sigma_d[0] > norm:  # the supremum is approached at infinity
+        norm, w, u, v = float(sigma_d[0]), np.inf, U[:, 0], Vh[0].conj()
+    ws, values = samples.ascending()
+    return HinfResult(
+        norm=norm,
+        peak_frequency=w,
+        left_singular_vector=np.array(u, dtype=complex),
+        right_singular_vector=np.array(v, dtype=complex),
+        frequencies=ws,
+        values=values,
+        reduced_norm=greedy.reduced_norm,
+        relative_gap=greedy.relative_gap,
+        reduced_order=reduced_order,
+        iterations=greedy.iterations,
+        factorizations=samples.factorizations,
+        seconds=seconds,
+        converged=greedy.converged,
+        history=greedy.history,
+        stability=stability,
+    )
+
+
 def hinf_norm(
     G,
     *,
@@ -572,185 +880,49 @@ def hinf_norm(
     if int(directions) < 1:
         raise ValueError(f"directions must be >= 1, got {directions}")
     directions = min(int(directions), G.m, G.p)
+    grid = _check_frequencies(frequencies)
     pencils = list({id(t.pencil): t.pencil for _, t in G.terms}.values())
-    extra = 0  # factorizations outside the samples (stability checks in this process)
-
-    def factorize_delta(fn, *args, **kw):
-        nonlocal extra
-        before = sum(int(p.factorizations) for p in pencils)
-        out = fn(*args, **kw)
-        extra += sum(int(p.factorizations) for p in pencils) - before
-        return out
-
-    stability = ()
-    if check_stability:
-        options = check_stability if isinstance(check_stability, dict) else {}
-        stability = tuple(
-            factorize_delta(require_stable, p, "the system's pencil", **options) for p in pencils
-        )
-    # Seeds: the eigenvalues near the origin, lightly damped ones first.
-    lam = np.zeros(0, dtype=complex)
-    if check_stability or (pole_seeds and frequencies is None):
-        lam = np.concatenate([factorize_delta(_eigenvalues_near, p, 0.0) for p in pencils])
-    samples = {}
-
-    def add(batch):
-        for s in batch:
-            samples[s.omega] = s
-            for basis, x, w in zip(bases, s.right, s.left, strict=True):
-                basis.extend(x, w)
-
-    def sample(omegas, batch=True):
-        omegas = [0.0 if w <= w_floor else float(w) for w in np.atleast_1d(omegas)]
-        omegas = [w for w in dict.fromkeys(omegas) if not _known(w)]
-        if not omegas:
-            return []
-        new = sample_frequencies(
-            G,
-            np.array(omegas),
-            directions=directions,
-            executor=executor if batch else None,
-            workers=workers,
-        )
-        add(new)
-        return new
-
-    def _known(w, rel=1e-12):
-        return any(abs(w - v) <= rel * abs(w) + w_floor for v in samples)
-
-    complex_lam = lam[lam.imag > 0]
-    damping = np.abs(complex_lam.real) / np.abs(complex_lam)
-    pole_w = np.abs(complex_lam[np.argsort(damping)][:pole_seeds].imag)
-    if frequencies is None:
-        mags = np.abs(lam)
-        lo, hi = (mags.min() / 10, mags.max() * 1e3) if mags.size else (1e-2, 1e3)
-        grid = np.geomspace(lo, hi, grid_points) if grid_points else np.zeros(0)
-    else:
-        grid = np.asarray(frequencies, dtype=float).ravel()
-        if np.any(grid < 0) or not np.all(np.isfinite(grid)):
-            raise ValueError("frequencies must be finite and nonnegative")
-        pos = grid[grid > 0]
-        lo = pos.min() if pos.size else 1.0
-    # Frequencies this far below the lowest seed are the origin (dense peaks at w = 0
-    # come out as tiny positive numbers).
-    w_floor = 1e-8 * lo
-    bases = [_TermBasis(sign, term) for sign, term in G.terms]
-    sample([0.0], batch=False)
-    sample(np.unique(np.concatenate([pole_w, grid])))
-
-    def best_sample():
-        return max(samples.values(), key=lambda s: s.sigma_max)
-
-    history = []
-    converged = False
-    checked = set()
-    reduced = None
-    gamma_r, gap = np.nan, np.inf
-    it = 0
-    for it in range(1, maxiter + 1):
-        reduced = _reduced_system(bases, G.D)
-        # The samples start the level set: the reduced model interpolates there, so its
-        # norm is at least the best full value even if a crossing is lost in round-off.
-        red = _level_set(
-            reduced,
-            rtol=min(1e-2 * rtol, 1e-10),
-            require_stable=False,
-            extra=np.array(list(samples)),
-        )
-        w_r, gamma_r = red.peak_frequency, red.norm
-        if np.isfinite(w_r):
-            new = sample([w_r], batch=False)
-            full = new[0] if new else min(samples.values(), key=lambda s: abs(s.omega - w_r))
-            f = full.sigma_max
-        else:
-            f = float(np.linalg.norm(G.D, 2))
-        best = best_sample().sigma_max
-        gap = abs(gamma_r - f) / max(f, 1e-300)
-        history.append((float(w_r), float(gamma_r), float(f)))
-        logger.info(
-            "hinf iteration %d: reduced order %d, reduced peak %.6g at w = %.6g, full "
-            "%.6g, gap %.2e, best %.10g, factorizations %d",
-            it,
-            reduced.n,
-            gamma_r,
-            w_r,
-            f,
-            gap,
-            best,
-            extra + sum(s.factorizations for s in samples.values()),
-        )
-        if gap > rtol:
-            continue
-        # The reduced model may be wrong away from its samples: check its other peaks.
-        cands = [
-            w
-            for w, _ in _peaks_above(reduced, secondary_ratio * best)
-            if not _known(w, rel=1e-6) and w not in checked
-        ]
-        if not cands:
-            converged = True
-            break
-        checked.update(cands)
-        found = sample(np.array(cands))
-        logger.info(
-            "hinf: checked %d secondary peaks of the reduced model, full values %s",
-            len(found),
-            ", ".join(f"{s.sigma_max:.6g} at {s.omega:.6g}" for s in found),
-        )
-
-    # Newton polish on the full model (exact first derivative; curvature of the
-    # Hermite-interpolating reduced model).
-    reduced = _reduced_system(bases, G.D)
-    for _ in range(polish_steps if converged else 0):
-        s = best_sample()
-        w, f, f1 = s.omega, s.sigma_max, s.derivative
-        if w == 0 or not np.isfinite(f1):
-            break
-        h = 1e-4 * w
-        v = reduced.sigma_max(np.array([w - h, w, w + h]))
-        f2 = (v[0] - 2 * v[1] + v[2]) / h**2
-        if not f2 < 0:
-            break
-        step = -f1 / f2
-        if -(f1**2) / (2 * f2) <= 0.1 * rtol * f or w + step <= 0:
-            break
-        new = sample([w + step], batch=False)
-        if not new or new[0].sigma_max <= f:
-            break
-        logger.info("hinf polish: %.10g at w = %.10g", new[0].sigma_max, new[0].omega)
-
-    peak = best_sample()
-    if check_stability:
-        for basis in bases:
-            _check_reduced_poles(basis)
-
-    ws = np.array(sorted(samples))
-    norm, w_peak, u, v = peak.sigma_max, peak.omega, peak.U[:, 0], peak.Vh[0].conj()
-    U, sigma_d, Vh = np.linalg.svd(G.D)
-    if sigma_d.size and sigma_d[0] > norm:  # the supremum is approached at infinity
-        norm, w_peak, u, v = float(sigma_d[0]), np.inf, U[:, 0], Vh[0].conj()
-    result = HinfResult(
-        norm=norm,
-        peak_frequency=w_peak,
-        left_singular_vector=np.array(u, dtype=complex),
-        right_singular_vector=np.array(v, dtype=complex),
-        frequencies=ws,
-        values=np.array([samples[w].sigma_max for w in ws]),
-        reduced_norm=float(gamma_r),
-        relative_gap=float(gap),
-        reduced_order=0 if reduced is None else reduced.n,
-        iterations=it,
-        factorizations=extra + sum(s.factorizations for s in samples.values()),
-        seconds=time.perf_counter() - t0,
-        converged=converged,
-        history=tuple(history),
-        stability=stability,
+    # Step 5 comes first: an unstable system has no H-inf norm, and its samples on the
+    # axis look like those of a stable one.
+    stability, lam, factorizations = _stability_and_poles(
+        pencils,
+        check_stability,
+        eigenvalues=bool(check_stability or (pole_seeds and grid is None)),
     )
-    if not converged:
+    # Steps 1 and 2: the seeds' samples start the bases.
+    seeds, w_floor = _seeds(lam, grid, grid_points=grid_points, pole_seeds=pole_seeds)
+    samples = _Samples(
+        G,
+        directions=directions,
+        w_floor=w_floor,
+        executor=executor,
+        workers=workers,
+        factorizations=factorizations,
+    )
+    samples.sample([0.0], batch=False)
+    samples.sample(seeds)
+    # Steps 3 and 4.
+    greedy = _subspace_iteration(
+        samples, rtol=rtol, maxiter=maxiter, secondary_ratio=secondary_ratio
+    )
+    reduced = samples.reduced()
+    if greedy.converged:
+        _polish(samples, reduced, rtol=rtol, steps=polish_steps)
+    if check_stability:
+        for basis in samples.bases:
+            _check_reduced_poles(basis)
+    result = _hinf_result(
+        samples,
+        greedy,
+        reduced_order=reduced.n,
+        stability=stability,
+        seconds=time.perf_counter() - t0,
+    )
+    if not greedy.converged:
         message = (
-            f"hinf_norm did not converge in {maxiter} iterations (relative gap {gap:.2e} > "
-            f"rtol {rtol:.1e}); the lower bound {result.norm:.10g} is in .result. Increase "
-            "maxiter or add seed frequencies"
+            f"hinf_norm did not converge in {maxiter} iterations (relative gap "
+            f"{greedy.relative_gap:.2e} > rtol {rtol:.1e}); the lower bound "
+            f"{result.norm:.10g} is in .result. Increase maxiter or add seed frequencies"
         )
         if not warn:
             raise HinfConvergenceError(message, result)
