@@ -8,8 +8,9 @@ model) and about the Newton steady state v_inf (the exact one).  Per l:
   inexact linearization, and ``gamma_mg_inv`` from the LQG pair (McFarlane-Glover);
 - ``delta_hinf``: ``||Delta_l||_Hinf`` of (8), exact minus inexact coprime factors (14)
   with the same Y; ``guaranteed`` when it is below ``gamma_inv``;
-- verification beyond the paper: the central controller K_l (at ``gamma_factor *
-  gamma_MG``, which is also the gamma search's first pair; reduced by balanced
+- verification beyond the paper: the central controller K_l of
+  `lowrank.robust.robust_controller` (at ``gamma_factor * max(gamma_MG, gamma_l)``, the
+  gamma search's first pair when ``gamma_MG >= gamma_l``; reduced by balanced
   truncation) in closed loop with the exact linearization (``closed_loop_stable`` from
   the global stability test `lowrank.stability.stability`, ``closed_loop_rightmost`` the
   rightmost eigenvalue near 0 and the shedding mode, ``closed_loop_bound`` the bound on
@@ -23,7 +24,11 @@ time in separate processes (``--threads`` BLAS threads each, default 1; about 3-
 each at level 2).
 
     python -m benchmarks.table1 [--level L] [--ells 3 5 6 7 8 10] [--out FILE.json]
-                                [--workers 2]
+                                [--workers 2] [--re 100] [--u-max 1]
+
+The flow is given as in `benchmarks.study`: ``--re`` by the inflow peak ``--u-max``
+(``FlowParameters.from_reynolds(Re, reference='peak', U_max=...)``); the default is the
+paper's Re = 100, ``U_max = 1``, ``nu = 1e-3``.
 """
 
 from __future__ import annotations
@@ -46,11 +51,9 @@ from lowrank.hinf import hinf_norm
 from lowrank.results import RiccatiResult
 from lowrank.robust import (
     RiccatiPair,
-    central_controller,
     closed_loop_stability,
     coprime_perturbation,
-    optimal_gamma,
-    riccati_pair,
+    robust_controller,
     robustness_margin,
 )
 
@@ -168,17 +171,22 @@ def table1_row(
     t = time.perf_counter()
     options = {"riccati_tol": riccati_tol, "gamma_rtol": gamma_rtol}
     pairs = PairStore(fem.cache_dir() / "table1" / f"pairs-{_cache_key(model, l, options)}")
-    gamma = optimal_gamma(
+    robust = robust_controller(
         pencil,
         B,
         C,
-        rtol=gamma_rtol,
+        gamma_factor=gamma_factor,
         tol=riccati_tol,
-        first=gamma_factor,
+        gamma_rtol=gamma_rtol,
         pairs=pairs,
         maxiter=riccati_maxiter,
     )
-    stage("gamma", t)
+    gamma, pair, K = robust.gamma, robust.pair, robust.controller
+    # the search first, then the controller's pair and its reduction: timed apart
+    timings["gamma"] = gamma.seconds
+    logger.info("l = %d: gamma done in %.1f s", l, gamma.seconds)
+    loop = closed_loop_stability(exact_pencil, B, C, K, near=(0.0, 0.5 + 11j))
+    stage("controller", t + gamma.seconds)
 
     t = time.perf_counter()
     Delta = coprime_perturbation(pencil, exact_pencil, B, C, gamma.pair)
@@ -186,25 +194,11 @@ def table1_row(
     stage("delta_hinf", t)
 
     t = time.perf_counter()
-    # The search's first pair is at gamma_K: continued to riccati_tol it is the
-    # controller's (central_controller keeps only the orders its factors resolve).
-    gamma_K = gamma_factor * max(gamma.gamma_mg, gamma.gamma)
-    searched = pairs.get(gamma_K)
-    pair = riccati_pair(
-        pencil, B, C, gamma=gamma_K, tol=riccati_tol, maxiter=riccati_maxiter, resume=searched
-    )
-    if pair is not searched:
-        pairs[gamma_K] = pair
-    K = central_controller(pencil, B, C, pair)
-    loop = closed_loop_stability(exact_pencil, B, C, K, near=(0.0, 0.5 + 11j))
-    stage("controller", t)
-
-    t = time.perf_counter()
     margin, margin_result = robustness_margin(pencil, B, C, K, pair, rtol=hinf_rtol)
     stage("actual_margin", t)
 
     # Keep the pairs the row rests on (2-3 GB of search pairs per row at level 2 otherwise).
-    pairs.retain({np.inf, gamma.gamma, gamma_K})
+    pairs.retain({np.inf, gamma.gamma, pair.gamma})
     top = loop.rightmost
     tests = {id(t): t for t in (*delta.stability, loop, *margin_result.stability)}.values()
     return {
@@ -247,9 +241,9 @@ def _start_worker(threads):
     limit_worker_threads(threads)
 
 
-def _row_in_worker(level, l, options, picard_steps, refresh):
+def _row_in_worker(level, params, l, options, picard_steps, refresh):
     """`cached_row` in a worker process: model and steady states from the disk cache."""
-    model = fem.cylinder_wake(level=level)
+    model = fem.cylinder_wake(level=level, params=params)
     states = model.steady_states(picard_steps=picard_steps)
     start = time.perf_counter()
     row = cached_row(model, l, options, states=states, refresh=refresh)
@@ -279,6 +273,8 @@ def main(argv=None):
     parser.add_argument(
         "--ells", type=int, nargs="+", default=[3, 5, 6, 7, 8, 10], help="Picard iterates l (rows)"
     )
+    parser.add_argument("--re", type=float, default=100.0, help="Reynolds number by inflow peak")
+    parser.add_argument("--u-max", type=float, default=1.0, help="inflow peak velocity")
     parser.add_argument(
         "--out", type=Path, default=Path("results/table1.json"), help="JSON result file"
     )
@@ -297,21 +293,29 @@ def main(argv=None):
         parser.error("--gamma-factor must be larger than 1")
     if args.workers < 1:
         parser.error("--workers must be at least 1")
+    if not 0 < args.u_max < float("inf"):  # from_reynolds would blame the viscosity
+        parser.error(f"--u-max must be a positive finite velocity, got {args.u_max}")
+    try:
+        params = fem.FlowParameters.from_reynolds(args.re, reference="peak", U_max=args.u_max)
+    except ValueError as err:
+        parser.error(f"--re {args.re} / --u-max {args.u_max}: {err}")
     try:
         check_writable(args.out.parent)
     except (OSError, ValueError) as err:
         parser.error(str(err))
     with limit_threads(args.threads):
         start = time.perf_counter()
-        model = fem.cylinder_wake(level=args.level)
+        model = fem.cylinder_wake(level=args.level, params=params)
         picard_steps = max(10, max(args.ells))
         states = model.steady_states(picard_steps=picard_steps)
         timings = {"model_and_steady_states": time.perf_counter() - start}
         logger.info(
-            "level %d: n_v = %d, n_p = %d, steady states in %.1f s",
+            "level %d: n_v = %d, n_p = %d, Re = %g (peak), U_max = %g, steady states in %.1f s",
             model.level,
             model.n_v,
             model.n_p,
+            args.re,
+            params.U_max,
             timings["model_and_steady_states"],
         )
         for l in args.ells:
@@ -336,7 +340,13 @@ def main(argv=None):
             with pool:
                 jobs = {
                     pool.submit(
-                        _row_in_worker, args.level, l, options, picard_steps, args.no_cache
+                        _row_in_worker,
+                        args.level,
+                        params,
+                        l,
+                        options,
+                        picard_steps,
+                        args.no_cache,
                     ): l
                     for l in args.ells
                 }
@@ -352,6 +362,7 @@ def main(argv=None):
             "level": model.level,
             "n_v": model.n_v,
             "n_p": model.n_p,
+            "flow": {"Re": args.re, "U_max": params.U_max, "nu": params.nu},
             "rows": rows,
             "options": options,
             "timings": timings,

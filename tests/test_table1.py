@@ -77,3 +77,33 @@ def test_row_at_level_0(model, states):
     store = table1.PairStore(fem.cache_dir() / "table1" / f"pairs-{key}")
     assert len(store) == 3  # LQG, the optimal gamma's pair, the controller's pair
     assert table1.cached_row(model, 8, table1.OPTIONS) == row  # from the disk cache
+
+
+def test_main_takes_the_flow_as_study_does(tmp_path, monkeypatch):
+    """--re / --u-max build the model (and so the row's cache key) as benchmarks.study."""
+    import json
+
+    from benchmarks import table1
+
+    def no_new_rows(*args, **kwargs):
+        raise AssertionError("the cached row of this flow was not found")
+
+    params = fem.FlowParameters.from_reynolds(90.0, reference="peak", U_max=1.5)
+    model = fem.cylinder_wake(0, params)
+    default = fem.cylinder_wake(0)
+    assert table1._row_path(model, 3, table1.OPTIONS) != table1._row_path(
+        default, 3, table1.OPTIONS
+    )
+    row = {"l": 3, "rel_err": 0.1, "delta_hinf": 1.0, "gamma_inv": 0.2, "gamma_mg_inv": 0.2}
+    row.update(guaranteed=False, closed_loop_stable=True, actual_margin=0.1)
+    path = table1._row_path(model, 3, table1.OPTIONS)
+    save(path, path.name, meta=row)
+    monkeypatch.setattr(table1, "table1_row", no_new_rows)
+    out = tmp_path / "table1.json"
+    argv = ["--level", "0", "--ells", "3", "--workers", "1", "--re", "90", "--u-max", "1.5"]
+    table1.main([*argv, "--out", str(out)])
+    result = json.loads(out.read_text())
+    assert result["rows"] == [row]
+    assert result["flow"] == {"Re": 90.0, "U_max": 1.5, "nu": params.nu}
+    with pytest.raises(SystemExit):
+        table1.main(["--re", "-1", "--out", str(out)])
