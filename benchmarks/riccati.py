@@ -1,7 +1,8 @@
 """LQG and normalized H-inf Riccati equations of the cylinder wake by RADI and Newton-ADI.
 
-``python -m benchmarks.riccati --model external --out FILE.json`` solves, on the
-external FEniCS model at nu = 1e-3 (Re 100 by the inflow peak; unstable),
+``python -m benchmarks.riccati --model fenics --out FILE.json`` solves, on the
+external FEniCS model (`fem.fenics`) at Re = 100 by the inflow peak (nu = 1e-3;
+unstable),
 
 - LQG control  A^T X E + E X A - E X B B^T X E + C^T C = 0          (beta = 1)
 - LQG filter   A Y E + E Y A^T - E Y C^T C Y E + B B^T = 0          (beta = 1)
@@ -23,7 +24,9 @@ Every solve runs in a forked child process so that ``peak_mem_mb`` (the child's 
 resident set, which includes the model it inherits) is per solve; BLAS runs with
 ``--threads`` threads (default 1), inherited by the children.
 ``--model cylinder --level L`` does the same on our own Taylor-Hood model about its
-Newton steady state.
+Newton steady state.  The flow is given as in `benchmarks.study`: ``--re`` by the inflow
+peak ``--u-max`` (``FlowParameters.from_reynolds(Re, reference='peak', U_max=...)``);
+the FEniCS model's inflow peak is fixed at 1.
 """
 
 from __future__ import annotations
@@ -38,6 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
+import fem
 from benchmarks._threads import add_threads_argument, limit_threads
 from fem.cache import check_writable
 from lowrank import (
@@ -52,23 +56,25 @@ from lowrank.eigs import rightmost_eigenvalues
 from lowrank.pencils import LowRankUpdate
 
 
-def load_external(nu):
+def load_fenics(params):
+    """The FEniCS model's matrices about its steady state for ``params.nu``."""
     from fem.fenics import fenics_wake
 
-    model = fenics_wake(nu)
+    model = fenics_wake(params.nu)
     system = model.linearize(model.steady_states().v_inf)
-    return system.E, system.A, system.J, system.B, system.C, {"nu": nu}
+    return system.E, system.A, system.J, system.B, system.C, {"nu": params.nu}
 
 
-def load_cylinder(level):
+def load_cylinder(level, params):
+    """The cylinder wake's matrices on mesh ``level`` about its Newton steady state."""
     from fem.cylinder import cylinder_wake
     from fem.linearize import linearize
     from fem.steady import steady_states
 
-    model = cylinder_wake(level)
+    model = cylinder_wake(level, params)
     states = steady_states(model)
     system = linearize(model, states.v_inf)
-    info = {"level": level, "nu": float(model.params.nu)}
+    info = {"level": level, "nu": float(params.nu), "U_max": float(params.U_max)}
     return system.E, system.A, system.J, system.B, system.C, info
 
 
@@ -142,12 +148,15 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
         "--model",
-        choices=["external", "cylinder"],
-        default="external",
+        choices=["fenics", "cylinder"],
+        default="fenics",
         help="the FEniCS model (fem.fenics) or the fem cylinder wake",
     )
     parser.add_argument("--level", type=int, default=2, help="mesh level (--model cylinder)")
-    parser.add_argument("--nu", type=float, default=1e-3, help="viscosity (--model external)")
+    parser.add_argument("--re", type=float, default=100.0, help="Reynolds number by inflow peak")
+    parser.add_argument(
+        "--u-max", type=float, default=1.0, help="inflow peak velocity (--model cylinder)"
+    )
     parser.add_argument("--tol", type=float, default=1e-10, help="control equations")
     parser.add_argument(
         "--filter-tol",
@@ -178,6 +187,17 @@ def main(argv=None):
     add_threads_argument(parser)
     args = parser.parse_args(argv)
     args.filter_tol = args.tol / 100 if args.filter_tol is None else args.filter_tol
+    if args.model == "fenics" and args.u_max != 1.0:
+        parser.error(
+            f"--u-max {args.u_max}: the FEniCS model's inflow peak is fixed at 1; give the "
+            "flow by --re, or use --model cylinder"
+        )
+    if not 0 < args.u_max < float("inf"):  # from_reynolds would blame the viscosity
+        parser.error(f"--u-max must be a positive finite velocity, got {args.u_max}")
+    try:
+        params = fem.FlowParameters.from_reynolds(args.re, reference="peak", U_max=args.u_max)
+    except ValueError as err:
+        parser.error(f"--re {args.re} / --u-max {args.u_max}: {err}")
     out = args.out or Path("results") / f"riccati_{args.model}.json"
     try:
         check_writable(out.parent)
@@ -185,10 +205,11 @@ def main(argv=None):
         parser.error(str(err))
     with limit_threads(args.threads):
         t0 = time.perf_counter()
-        if args.model == "external":
-            E, A, J, B, C, info = load_external(args.nu)
+        if args.model == "fenics":
+            E, A, J, B, C, info = load_fenics(params)
         else:
-            E, A, J, B, C, info = load_cylinder(args.level)
+            E, A, J, B, C, info = load_cylinder(args.level, params)
+        info["Re"] = args.re
         print(
             f"model {args.model} {info}: n = {A.shape[0]}, n_p = {J.shape[0]}, "
             f"m = {B.shape[1]}, p = {C.shape[0]} ({time.perf_counter() - t0:.1f} s)",
