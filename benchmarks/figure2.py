@@ -4,8 +4,10 @@
 nonlinear Navier-Stokes equations (Re = 100 by the inflow peak, the setup of Table 1)
 at the steady state ``v_inf`` plus a seeded divergence-free perturbation with
 ``||delta||_E = 1e-5``, integrates them without control and with the central
-H-infinity controller ``K_l`` (designed on the linearization about the Picard iterate
-``v_l``, reduced by balanced truncation, positive feedback on ``y - C v_inf``), and
+H-infinity controller ``K_l`` of Table 1 (`lowrank.robust.robust_controller` on the
+linearization about the Picard iterate ``v_l``, at ``--gamma-factor`` times
+``max(gamma_MG, gamma_opt)``, reduced by balanced truncation, positive feedback on
+``y - C v_inf``), and
 plots the output deviations over time (x components blue, y components red; upper
 panel uncontrolled, lower panel controlled).  It also times the paper's semi-explicit
 trapezoidal rule for ``--time-steps`` steps beside the constant-matrix scheme.
@@ -30,10 +32,9 @@ from benchmarks._threads import add_threads_argument, limit_threads
 from fem import timestepping as ts
 from fem.cache import check_writable, load, save
 
-logger = logging.getLogger("benchmarks.figure2")
-
-# 2: B_K = beta Y C^T; 3: filter equations to tol / 100; 4: checked files of fem.cache
-_CONTROLLER_VERSION = 4
+# 2: B_K = beta Y C^T; 3: filter equations to tol / 100; 4: checked files of fem.cache;
+# 5: lowrank.robust.robust_controller, the controller of Table 1
+_CONTROLLER_VERSION = 5
 
 
 def parse_controller(text):
@@ -48,32 +49,26 @@ def parse_controller(text):
     return int(value)
 
 
-def robust_controller(
-    model, states, ell, *, gamma_factor=1.05, gamma_from="mg", order=None, tol=1e-10
-):
-    """Return ``(controller, info)``: the central controller K_l, cached on disk.
+def cached_controller(model, states, ell, *, gamma_factor=1.05, order=None, tol=1e-10):
+    """Return ``(controller, info)``: the central controller K_l of Table 1, cached on disk.
 
-    The normalized H-inf Riccati pair of the linearization about the Picard iterate
-    ``v_l`` at ``gamma = gamma_factor * gamma_0`` with ``gamma_0`` the McFarlane-Glover
-    value ``sqrt(1 + rho(X2 Y2))`` of the LQG pair (``gamma_from='mg'``: two Riccati
-    pairs in all) or the optimal gamma (``'opt'``: a root search over gamma, to 1e-3),
-    reduced by balanced truncation to ``order`` states (default: all numerically
-    nonzero characteristic values).  At the optimum itself the central controller's
-    ``(I - gamma^-2 Y X)^-1`` is singular, hence the factor.  ``tol`` is the relative
-    Riccati residual of RADI.  Measured: level 2 with ``tol = 1e-6`` gave an LQG pair
-    with ``rho(X Y) = 0.0016`` and a K_8 that does not stabilize (closed-loop
-    eigenvalues 1.32 and 0.83 +- 11.43i, those of A_K and of the open loop); level 0
-    with ``1e-10`` gave ``rho = 20.6`` and a stabilizing K_8.  Whether the tolerance
-    or the level is to blame is not established; the default is the tight one.
+    `lowrank.robust.robust_controller` on the linearization about the Picard iterate
+    ``v_l``: the optimal gamma (to 1e-4), the normalized H-inf pair at ``gamma_factor *
+    max(gamma_MG, gamma_opt)`` and its central controller, reduced by balanced truncation
+    to ``order`` states (default: the largest order whose reduced loop is stable).
+    ``tol`` is the relative Riccati residual of RADI.  Measured: level 2 with ``tol =
+    1e-6`` gave an LQG pair with ``rho(X Y) = 0.0016`` and a K_8 that does not stabilize
+    (closed-loop eigenvalues 1.32 and 0.83 +- 11.43i, those of A_K and of the open
+    loop); level 0 with ``1e-10`` gave ``rho = 20.6`` and a stabilizing K_8.  Whether
+    the tolerance or the level is to blame is not established; the default is the tight
+    one.
     """
     from lowrank import robust
 
-    if gamma_from not in ("mg", "opt"):
-        raise ValueError(f"gamma_from must be 'mg' or 'opt', got {gamma_from!r}")
     prm = model.params
     key = repr((_CONTROLLER_VERSION, model.level, model.n_v, prm.nu, prm.U_max, prm.eps))
     digest = hashlib.sha1(states.picard(ell).tobytes()).hexdigest()
-    key += repr((ell, gamma_factor, gamma_from, order, tol, digest))
+    key += repr((ell, gamma_factor, order, tol, digest))
     path = fem.cache_dir() / f"controller_{hashlib.sha1(key.encode()).hexdigest()[:16]}.npz"
     found = load(
         path, path.name, build=lambda M, info: (robust.Controller(M["A"], M["B"], M["C"]), info)
@@ -82,27 +77,18 @@ def robust_controller(
         return found
     start = time.perf_counter()
     system = model.linearize(states.picard(ell))
-    pencil = system.pencil()
-    lqg = robust.riccati_pair(pencil, system.B, system.C, tol=tol)
-    gamma_mg = float(np.sqrt(1.0 + lqg.rho))
-    logger.info("K_%d: LQG pair solved, gamma_mg = %.6g", ell, gamma_mg)
-    gamma_opt = None
-    if gamma_from == "opt":
-        opt = robust.optimal_gamma(
-            pencil, system.B, system.C, tol=tol, rtol=1e-3, pairs={np.inf: lqg}
-        )
-        gamma_opt = opt.gamma
-    gamma = gamma_factor * (gamma_mg if gamma_opt is None else gamma_opt)
-    pair = robust.riccati_pair(pencil, system.B, system.C, gamma=gamma, tol=tol)
-    K = robust.central_controller(pencil, system.B, system.C, pair, order=order)
+    design = robust.robust_controller(
+        system.pencil(), system.B, system.C, gamma_factor=gamma_factor, tol=tol, order=order
+    )
+    K = design.controller
     info = {
         "l": ell,
-        "gamma_mg": gamma_mg,
-        "gamma_opt": gamma_opt,
-        "gamma": gamma,
-        "gamma_from": gamma_from,
+        "gamma_mg": design.gamma.gamma_mg,
+        "gamma_opt": design.gamma.gamma,
+        "gamma": design.pair.gamma,
         "gamma_factor": gamma_factor,
-        "rho_XY": pair.rho,
+        "gamma_pairs": len(design.gamma.evaluations),
+        "rho_XY": design.pair.rho,
         "order": K.order,
         "riccati_tol": tol,
         "max_real_eig_A_K": float(np.linalg.eigvals(K.A).real.max()),
@@ -159,17 +145,11 @@ def main(argv=None):
         "--gamma-factor",
         type=float,
         default=1.05,
-        help="controller gamma relative to --gamma-from",
+        help="controller gamma relative to max(gamma_MG, gamma_opt) (> 1)",
     )
     parser.add_argument("--order", type=int, default=None, help="controller order")
     parser.add_argument(
         "--riccati-tol", type=float, default=1e-10, help="relative Riccati residual of RADI"
-    )
-    parser.add_argument(
-        "--gamma-from",
-        default="mg",
-        choices=["mg", "opt"],
-        help="gamma scaled by --gamma-factor: McFarlane-Glover (mg) or optimal (opt)",
     )
     parser.add_argument(
         "--scheme", default="sbdf2", choices=ts.SCHEMES, help="time-stepping scheme"
@@ -189,6 +169,10 @@ def main(argv=None):
     parser.add_argument("--out", default="results/figure2.json", help="JSON result file")
     add_threads_argument(parser)
     args = parser.parse_args(argv)
+    if not 1 < args.gamma_factor < np.inf:
+        parser.error(
+            f"--gamma-factor must be a finite number larger than 1, got {args.gamma_factor}"
+        )
     try:
         check_writable(Path(args.png).parent, Path(args.out).parent)
     except (OSError, ValueError) as err:
@@ -237,20 +221,19 @@ def main(argv=None):
         info = None
         if args.controller is not None:
             print(f"controller K_{args.controller} ...", flush=True)
-            K, info = robust_controller(
+            K, info = cached_controller(
                 model,
                 states,
                 args.controller,
                 gamma_factor=args.gamma_factor,
-                gamma_from=args.gamma_from,
                 order=args.order,
                 tol=args.riccati_tol,
             )
             print(f"  {info}", flush=True)
             matrices = hashlib.sha1(b"".join(M.tobytes() for M in (K.A, K.B, K.C))).hexdigest()
             tag = f"K{args.controller}_{K.order}_{args.gamma_factor}_{matrices[:8]}"
-            if (args.riccati_tol, args.gamma_from, args.order) != (1e-10, "mg", None):
-                tag += f"_{args.riccati_tol}_{args.gamma_from}_{args.order}"
+            if (args.riccati_tol, args.order) != (1e-10, None):
+                tag += f"_{args.riccati_tol}_{args.order}"
             try:
                 run = ts.simulate(
                     model,
