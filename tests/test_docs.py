@@ -28,6 +28,7 @@ SCRIPTS = [
     "dfg_periodic",
     "external",
     "mac",
+    "report",
 ]
 
 #: Lab-notebook references and machine paths that a user's document must not contain.

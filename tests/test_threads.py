@@ -167,7 +167,8 @@ def test_every_script_has_the_threads_option(capsys):
     scripts = {
         path.stem
         for path in Path(benchmarks.__file__).parent.glob("*.py")
-        if path.stem not in ("__init__", "_threads", "models")
+        # models generates matrices for the others; report renders docs from JSON
+        if path.stem not in ("__init__", "_threads", "models", "report")
     }
     assert scripts == set(SCRIPTS)
     for name in SCRIPTS:
