@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import logging
 import time
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.linalg as sla
@@ -185,6 +186,321 @@ def bernoulli_feedback(pencil, B, C, *, beta=1.0, trans=False, k=6, shifts=(0.0,
     return K.real / np.sqrt(beta)
 
 
+# ----------------------------------------------------------------------------------------
+# Steps of newton_adi (BHSW 2016, Algorithm 3)
+
+
+@dataclass(frozen=True)
+class _Iterate:
+    """A Newton iterate: ``X_k ~ Z Z^T``, its feedback and its Riccati residual.
+
+    Attributes
+    ----------
+    Z : (n, r) ndarray
+    K : (n, g) ndarray
+        ``calE Z Z^T G``, scaled by ``sqrt(beta)`` (the common form of :mod:`lowrank.radi`).
+    R : _Factored or None
+        ``R(X_k)``; None before the first step from a caller's feedback (``X_k`` unknown).
+    radi : RiccatiResult or None
+        The RADI run the iterate comes from, if it is a RADI start.
+    """
+
+    Z: np.ndarray
+    K: np.ndarray
+    R: object = None
+    radi: object = None
+
+
+def _radi_start(init, beta):
+    """The iterate of a RADI result: its feedback (scaled), factor and residual ``W W^T``."""
+    K = np.sqrt(beta) * init.K
+    return _Iterate(init.Z, K, _Factored(init.W, np.eye(init.W.shape[1])), init)
+
+
+def _initial_iterate(pencil, B, C, *, beta, trans, K0, init_tol, g):
+    """The start of the iteration: a RADI run to ``init_tol``, Bernoulli, or ``K0``.
+
+    Returns
+    -------
+    _Iterate
+        Without a residual unless it is the RADI start.
+
+    Raises
+    ------
+    ValueError
+        For a string ``K0`` other than ``'bernoulli'`` or an array of another shape.
+    """
+    if K0 is None:
+        return _radi_start(radi(pencil, B, C, beta=beta, trans=trans, tol=init_tol), beta)
+    if isinstance(K0, str):
+        if K0 != "bernoulli":
+            raise ValueError(f"K0 must be an array, None or 'bernoulli', got {K0!r}")
+        K0 = bernoulli_feedback(pencil, B, C, beta=beta, trans=trans)
+    K = np.sqrt(beta) * pencil.project(check_factor(K0, (pencil.n, "k"), "K0"))
+    if K.shape[1] != g:
+        raise ValueError(f"K0 has {K.shape[1]} columns, expected {g}")
+    return _Iterate(np.zeros((pencil.n, 0)), K)
+
+
+@dataclass(frozen=True)
+class _Direction:
+    """The Newton direction of an iterate: the inner Lyapunov solve and its feedback.
+
+    Attributes
+    ----------
+    lyap : AdiResult
+        LR-ADI on the closed loop; ``lyap.Z`` is the next full Newton iterate and
+        ``lyap.W`` the factor of its residual ``W W^T``.
+    K : (n, g) ndarray
+        ``calE Z Z^T G`` of ``lyap.Z``.
+    dK : (n, g) ndarray
+        ``K - K_k``.
+    """
+
+    lyap: object
+    K: np.ndarray
+    dK: np.ndarray  # noqa: N815 (the feedback step of BHSW 2016)
+
+
+class _Kleinman:
+    """The Newton-Kleinman step of one equation in the common form, with its timings.
+
+    Parameters
+    ----------
+    pencil : Pencil
+    G : (n, g) ndarray
+    W0 : (n, f) ndarray
+        The projected constant term ``F``.
+    norm0 : float
+        ``||W0^T W0||_F``, the scale of every relative residual.
+    trans : bool
+    shifts : {'projection', 'penzl'} or array_like of complex
+    num_shifts : int
+    inner_maxiter : int
+    line_search : bool
+
+    Attributes
+    ----------
+    timings : dict
+        Seconds spent in the inner ADI (``'adi'``) and the line search.
+    """
+
+    def __init__(
+        self, pencil, G, W0, norm0, *, trans, shifts, num_shifts, inner_maxiter, line_search
+    ):
+        self.pencil, self.G, self.W0, self.norm0, self.trans = pencil, G, W0, norm0, trans
+        self.shifts, self.num_shifts = shifts, num_shifts
+        self.inner_maxiter, self.line_search = inner_maxiter, line_search
+        self.timings = {"adi": 0.0, "line_search": 0.0}
+
+    def closed_loop(self, K):
+        """The pencil ``calA - K G^T`` (``A - G K^T`` for control, transposed solves)."""
+        if self.trans:
+            return LowRankUpdate(self.pencil, self.G, K)
+        return LowRankUpdate(self.pencil, K, self.G)
+
+    def cyclic_shifts(self, Z, K):
+        """Shifts every inner solve cycles through, or 'projection' (adaptive).
+
+        Penzl shifts need the Ritz values of the closed loop ``K`` on ``range(Z)``:
+        None while ``Z`` is empty (the first step then uses projection shifts).
+
+        Raises
+        ------
+        ValueError
+            For a string other than 'projection' or 'penzl'.
+        ConvergenceError
+            If the closed loop has no stable Ritz value (see `_penzl_from`).
+        """
+        if isinstance(self.shifts, str):
+            if self.shifts == "projection":
+                return "projection"
+            if self.shifts != "penzl":
+                raise ValueError(
+                    f"shifts must be 'projection', 'penzl' or an array, got {self.shifts!r}"
+                )
+            if not Z.shape[1]:
+                return None
+            return _penzl_from(self.pencil, Z, K, self.G, self.trans, self.num_shifts)
+        return check_shifts(self.shifts)
+
+    def direction(self, iterate, atol, cyclic):
+        """Solve the Lyapunov equation of ``iterate``'s closed loop by LR-ADI to ``atol``.
+
+        An inner ADI that stops unconverged (at ``inner_maxiter`` or diverging) is
+        returned as it is: the caller judges it, with the step size.
+
+        Returns
+        -------
+        _Direction
+        """
+        t0 = time.perf_counter()
+        try:
+            lyap = _lradi(
+                self.closed_loop(iterate.K),
+                np.hstack([self.W0, iterate.K]),
+                trans=self.trans,
+                tol=0.0,
+                atol=atol,
+                maxiter=self.inner_maxiter,
+                shifts="projection" if cyclic is None else cyclic,
+                callback=None,
+                warn=False,
+                norm0=self.norm0,
+                diverge=_DIVERGE,
+            )
+        except ConvergenceError as err:
+            lyap = err.result
+        self.timings["adi"] += time.perf_counter() - t0
+        K = self.pencil.apply_E(lyap.Z, self.trans) @ (lyap.Z.T @ self.G)
+        return _Direction(lyap, K, K - iterate.K)
+
+    def step_size(self, iterate, direction):
+        """The exact line search along ``direction`` (1 without it or without ``R(X_k)``)."""
+        t0 = time.perf_counter()
+        if self.line_search and iterate.R is not None:
+            step = _line_search(iterate.R, direction.lyap.W, direction.dK)
+        else:
+            step = 1.0
+        self.timings["line_search"] += time.perf_counter() - t0
+        return step
+
+
+def _move(iterate, direction, step):
+    """``X_k + step N``: the new factor, feedback and residual (BHSW 2016, Sec. 3).
+
+    At ``step = 1`` the residual is ``W W^T - dK dK^T``, else ``(1 - t) R(X_k) + t W W^T
+    - t^2 dK dK^T`` and the factor ``[sqrt(1 - t) Z_k, sqrt(t) Z]`` is compressed.
+    """
+    W, dK, g = direction.lyap.W, direction.dK, direction.dK.shape[1]
+    if step == 1.0:
+        R = _Factored(np.hstack([W, dK]), sla.block_diag(np.eye(W.shape[1]), -np.eye(g)))
+        return _Iterate(direction.lyap.Z, direction.K, R)
+    Z = _compress(np.hstack([np.sqrt(1 - step) * iterate.Z, np.sqrt(step) * direction.lyap.Z]))
+    K = (1 - step) * iterate.K + step * direction.K
+    M = sla.block_diag(
+        (1 - step) * np.diag(iterate.R.d), step * np.eye(W.shape[1]), -(step**2) * np.eye(g)
+    )
+    return _Iterate(Z, K, _Factored(np.hstack([iterate.R.U, W, dK]), M))
+
+
+@dataclass
+class _Pass:
+    """The Newton steps from one start.
+
+    Attributes
+    ----------
+    iterate : _Iterate
+        The last accepted iterate (the start if no step was accepted).
+    rel : float
+        Its relative residual (``inf`` for a caller's feedback before the first step).
+    history, inner, steps : list
+        Relative residual, inner ADI steps and step size per Newton step.
+    shifts : list of complex
+        The start's RADI shifts and every inner shift.
+    failure : str or None
+        Why the last step was refused: the feedback does not stabilize.
+    """
+
+    iterate: _Iterate
+    rel: float
+    history: list = field(default_factory=list)
+    inner: list = field(default_factory=list)
+    steps: list = field(default_factory=list)
+    shifts: list = field(default_factory=list)
+    failure: object = None
+
+    @property
+    def iterations(self):
+        """int: Newton steps accepted."""
+        return len(self.history)
+
+
+def _newton_pass(kleinman, start, *, tol, maxiter, forcing, callback):
+    """Newton steps from ``start`` until ``tol``, ``maxiter`` or a refused step.
+
+    A step is refused when its inner ADI did not converge or its line-search step is
+    below `_MIN_STEP`: the feedback does not stabilize.  Inner tolerance: ``forcing *
+    min(1, rel) * ||R(X_k)||``, not below a tenth of the outer target.
+
+    Returns
+    -------
+    _Pass
+    """
+    norm0 = kleinman.norm0
+    cyclic = kleinman.cyclic_shifts(start.Z, start.K)
+    rel = start.R.norm() / norm0 if start.R is not None else np.inf
+    run = _Pass(start, rel, shifts=list(start.radi.shifts) if start.radi is not None else [])
+    while not run.rel <= tol and run.iterations < maxiter:
+        iterate = run.iterate
+        Rnorm = iterate.R.norm() if iterate.R is not None else norm0
+        atol = max(forcing * min(1.0, run.rel) * Rnorm, 0.1 * tol * norm0)
+        direction = kleinman.direction(iterate, atol, cyclic)
+        lyap = direction.lyap
+        run.shifts.extend(lyap.shifts)
+        step = kleinman.step_size(iterate, direction)
+        if not lyap.converged or step < _MIN_STEP:
+            run.failure = (
+                f"Newton-ADI step {run.iterations + 1}: the feedback does not stabilize, or "
+                f"the inner solves need more than inner_maxiter steps (inner ADI at "
+                f"{lyap.residuals[-1]:.1e} after {lyap.iterations} steps, line-search "
+                f"step {step:.1e})"
+            )
+            return run
+        if cyclic is None:
+            cyclic = kleinman.cyclic_shifts(lyap.Z, iterate.K)
+        run.iterate = _move(iterate, direction, step)
+        run.rel = run.iterate.R.norm() / norm0
+        run.history.append(run.rel)
+        run.inner.append(lyap.iterations)
+        run.steps.append(step)
+        logger.info(
+            "Newton-ADI step %d: %d ADI steps, step size %.3g, relative residual %.3e",
+            run.iterations,
+            lyap.iterations,
+            step,
+            run.rel,
+        )
+        if callback is not None:
+            callback(run.iterations, run.rel)
+        if not np.isfinite(run.rel):
+            break
+    return run
+
+
+def _restart(pencil, B, C, start, failure, *, beta, trans, init_tol, tol):
+    """Continue the RADI start to a tolerance 1e-2 tighter (not below ``tol``).
+
+    Called when a Newton step from ``start`` was refused (``failure``): its feedback
+    does not stabilize (see the module docstring).
+
+    Returns
+    -------
+    iterate : _Iterate
+        The continued RADI start (``radi(resume=...)``).
+    init_tol : float
+        Its tolerance.
+    """
+    init_tol = max(init_tol * 1e-2, tol)
+    logger.info("%s; RADI start continued to %.1e", failure, init_tol)
+    init = radi(pencil, B, C, beta=beta, trans=trans, tol=init_tol, resume=start.radi)
+    return _radi_start(init, beta), init_tol
+
+
+def _penzl_from(pencil, Z, K, G, trans, num):
+    """Penzl shifts from the closed-loop Ritz values on the dominant part of range(Z)."""
+    Zc = _compress(Z, rtol=1e-8)
+    values = ritz_values(pencil, Zc[:, :60], trans=trans, K=K, G=G)
+    values = values[values.real < 0]
+    if values.size == 0:
+        raise ConvergenceError(
+            "the closed loop has no stable Ritz value: K0 does not stabilize; pass a "
+            "stabilizing K0 or use radi",
+            None,
+        )
+    return penzl_shifts(values, num)
+
+
 def newton_adi(
     pencil,
     B,
@@ -283,180 +599,70 @@ def newton_adi(
     inner_maxiter = check_count(inner_maxiter, "inner_maxiter")
     num_shifts = check_count(num_shifts, "num_shifts")
     factorizations0 = pencil.factorizations
-    n, g = pencil.n, G.shape[1]
     W0 = pencil.project(F)
     norm0 = float(np.linalg.norm(W0.T @ W0))
     if norm0 == 0:
         raise ValueError("the constant term is zero (after projection): X = 0 solves it")
-    timings = {"init": 0.0, "adi": 0.0, "line_search": 0.0}
-    Rk = None
-    Z = np.zeros((n, 0))
+    kleinman = _Kleinman(
+        pencil,
+        G,
+        W0,
+        norm0,
+        trans=trans,
+        shifts=shifts,
+        num_shifts=num_shifts,
+        inner_maxiter=inner_maxiter,
+        line_search=line_search,
+    )
     t0 = time.perf_counter()
-    from_radi = K0 is None
-    if isinstance(K0, str):
-        if K0 != "bernoulli":
-            raise ValueError(f"K0 must be an array, None or 'bernoulli', got {K0!r}")
-        K0 = bernoulli_feedback(pencil, B, C, beta=beta, trans=trans)
-    if from_radi:
-        init = radi(pencil, B, C, beta=beta, trans=trans, tol=init_tol)
-        K, Z, Rk = _from_radi(init, beta)
-    else:
-        K = np.sqrt(beta) * pencil.project(check_factor(K0, (n, "k"), "K0"))
-        if K.shape[1] != g:
-            raise ValueError(f"K0 has {K.shape[1]} columns, expected {g}")
-    timings["init"] = time.perf_counter() - t0
-
-    def closed_loop(K):
-        # calA - K G^T: A - G K^T for control (transposed solves), A - K G^T for the filter
-        return LowRankUpdate(pencil, G, K) if trans else LowRankUpdate(pencil, K, G)
-
-    def choose_shifts(Z, K):
-        if isinstance(shifts, str):
-            if shifts == "projection":
-                return "projection"
-            if shifts != "penzl":
-                raise ValueError(
-                    f"shifts must be 'projection', 'penzl' or an array, got {shifts!r}"
-                )
-            return _penzl_from(pencil, Z, K, G, trans, num_shifts) if Z.shape[1] else None
-        return check_shifts(shifts)
-
+    iterate = _initial_iterate(
+        pencil, B, C, beta=beta, trans=trans, K0=K0, init_tol=init_tol, g=G.shape[1]
+    )
+    timings = {"init": time.perf_counter() - t0}
     restarts = 0
-    while True:  # one pass per start; a start whose feedback does not stabilize is redone
-        cyclic = choose_shifts(Z, K)
-        history, inner, steps = [], [], []
-        used = list(init.shifts) if from_radi else []
-        rel = Rk.norm() / norm0 if Rk is not None else np.inf
-        k, failure = 0, None
-        while not rel <= tol and k < maxiter:
-            Rnorm = Rk.norm() if Rk is not None else norm0
-            atol = max(forcing * min(1.0, rel) * Rnorm, 0.1 * tol * norm0)
-            t0 = time.perf_counter()
-            try:
-                lyap = _lradi(
-                    closed_loop(K),
-                    np.hstack([W0, K]),
-                    trans=trans,
-                    tol=0.0,
-                    atol=atol,
-                    maxiter=inner_maxiter,
-                    shifts="projection" if cyclic is None else cyclic,
-                    callback=None,
-                    warn=False,
-                    norm0=norm0,
-                    diverge=_DIVERGE,
-                )
-            except ConvergenceError as err:  # judged below, with the line search
-                lyap = err.result
-            timings["adi"] += time.perf_counter() - t0
-            used.extend(lyap.shifts)
-            Znew = lyap.Z
-            Knew = pencil.apply_E(Znew, trans) @ (Znew.T @ G)
-            dK = Knew - K
-            t0 = time.perf_counter()
-            step = _line_search(Rk, lyap.W, dK) if (line_search and Rk is not None) else 1.0
-            timings["line_search"] += time.perf_counter() - t0
-            if not lyap.converged or step < _MIN_STEP:
-                failure = (
-                    f"Newton-ADI step {k + 1}: the feedback does not stabilize, or the inner "
-                    f"solves need more than inner_maxiter steps (inner ADI at "
-                    f"{lyap.residuals[-1]:.1e} after {lyap.iterations} steps, line-search "
-                    f"step {step:.1e})"
-                )
-                break
-            if cyclic is None:
-                cyclic = choose_shifts(Znew, K)
-            if step == 1.0:
-                Z, K = Znew, Knew
-                Rk = _Factored(
-                    np.hstack([lyap.W, dK]), sla.block_diag(np.eye(lyap.W.shape[1]), -np.eye(g))
-                )
-            else:
-                Z = _compress(np.hstack([np.sqrt(1 - step) * Z, np.sqrt(step) * Znew]))
-                K = (1 - step) * K + step * Knew
-                U = np.hstack([Rk.U, lyap.W, dK])
-                M = sla.block_diag(
-                    (1 - step) * np.diag(Rk.d),
-                    step * np.eye(lyap.W.shape[1]),
-                    -(step**2) * np.eye(g),
-                )
-                Rk = _Factored(U, M)
-            k += 1
-            rel = Rk.norm() / norm0
-            history.append(rel)
-            inner.append(lyap.iterations)
-            steps.append(step)
-            logger.info(
-                "Newton-ADI step %d: %d ADI steps, step size %.3g, relative residual %.3e",
-                k,
-                lyap.iterations,
-                step,
-                rel,
-            )
-            if callback is not None:
-                callback(k, rel)
-            if not np.isfinite(rel):
-                break
-        if failure is None or not (from_radi and init_tol > tol):
+    while True:  # one pass per start; a RADI start whose feedback does not stabilize is redone
+        run = _newton_pass(
+            kleinman, iterate, tol=tol, maxiter=maxiter, forcing=forcing, callback=callback
+        )
+        if run.failure is None or not (iterate.radi is not None and init_tol > tol):
             break
-        # Continue the RADI start to a tighter tolerance and restart from it.
-        init_tol = max(init_tol * 1e-2, tol)
-        logger.info("%s; RADI start continued to %.1e", failure, init_tol)
         t0 = time.perf_counter()
-        init = radi(pencil, B, C, beta=beta, trans=trans, tol=init_tol, resume=init)
+        iterate, init_tol = _restart(
+            pencil, B, C, iterate, run.failure, beta=beta, trans=trans, init_tol=init_tol, tol=tol
+        )
         timings["init"] += time.perf_counter() - t0
-        K, Z, Rk = _from_radi(init, beta)
         restarts += 1
-    if not history and Rk is not None:  # no Newton step: the start met tol
-        history = [rel]
+    timings.update(kleinman.timings)
+    # no Newton step: the start's residual (if it has one) is the history
+    history = run.history or ([run.rel] if run.iterate.R is not None else [])
     result = RiccatiResult(
-        Z=Z,
-        K=K / np.sqrt(beta),
+        Z=run.iterate.Z,
+        K=run.iterate.K / np.sqrt(beta),
         residuals=np.array(history),
-        shifts=np.array(used, dtype=complex),
-        iterations=k,
+        shifts=np.array(run.shifts, dtype=complex),
+        iterations=run.iterations,
         factorizations=pencil.factorizations - factorizations0,
         seconds=time.perf_counter() - start,
         method="newton-adi",
         beta=beta,
         trans=trans,
-        converged=bool(rel <= tol),
-        inner_iterations=tuple(inner),
-        step_sizes=tuple(steps),
+        converged=bool(run.rel <= tol),
+        inner_iterations=tuple(run.inner),
+        step_sizes=tuple(run.steps),
         restarts=restarts,
         timings=timings,
         fingerprint=equation,
     )
     if not result.converged:
         reason = (
-            f"{failure}: pass a stabilizing K0, or K0=None for a RADI start"
-            if failure is not None
+            f"{run.failure}: pass a stabilizing K0, or K0=None for a RADI start"
+            if run.failure is not None
             else "raise maxiter or inner_maxiter"
         )
         return not_converged(
-            f"Newton-ADI stopped after {k} steps ({restarts} restarts) at relative residual "
-            f"{rel:.3e} > {tol:.1e}: {reason}",
+            f"Newton-ADI stopped after {run.iterations} steps ({restarts} restarts) at "
+            f"relative residual {run.rel:.3e} > {tol:.1e}: {reason}",
             result,
             warn,
         )
     return result
-
-
-def _from_radi(init, beta):
-    """Feedback (scaled), factor and factored residual of a RADI result."""
-    K = np.sqrt(beta) * init.K
-    return K, init.Z, _Factored(init.W, np.eye(init.W.shape[1]))
-
-
-def _penzl_from(pencil, Z, K, G, trans, num):
-    """Penzl shifts from the closed-loop Ritz values on the dominant part of range(Z)."""
-    Zc = _compress(Z, rtol=1e-8)
-    values = ritz_values(pencil, Zc[:, :60], trans=trans, K=K, G=G)
-    values = values[values.real < 0]
-    if values.size == 0:
-        raise ConvergenceError(
-            "the closed loop has no stable Ritz value: K0 does not stabilize; pass a "
-            "stabilizing K0 or use radi",
-            None,
-        )
-    return penzl_shifts(values, num)
