@@ -248,7 +248,7 @@ class _Direction:
 
     Attributes
     ----------
-    lyap : AdiResult
+    lyap : LyapunovResult
         LR-ADI on the closed loop; ``lyap.Z`` is the next full Newton iterate and
         ``lyap.W`` the factor of its residual ``W W^T``.
     K : (n, g) ndarray

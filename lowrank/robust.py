@@ -387,50 +387,155 @@ def optimal_gamma(
     filter_tol = check_tolerance(tol / 100 if filter_tol is None else filter_tol, "filter_tol")
     search_tol = check_tolerance(rtol / 100 if search_tol is None else search_tol, "search_tol")
     search_tol = max(search_tol, tol)
-    pairs = {} if pairs is None else pairs
-    evaluated = {}
-
-    def pair(gamma, control_tol=search_tol):
-        known = evaluated.get(gamma)
-        if known is None:
-            if len(evaluated) >= max_pairs:
-                raise np.linalg.LinAlgError(
-                    f"optimal_gamma: {max_pairs} Riccati pairs did not bracket/resolve gamma; "
-                    f"evaluated {sorted((g, p.rho) for g, p in evaluated.items())}"
-                )
-            known = pairs.get(gamma)
-        solved = riccati_pair(
-            pencil,
-            B,
-            C,
-            gamma=gamma,
-            tol=control_tol,
-            filter_tol=filter_tol,
-            resume=known,
-            **options,
-        )
-        if solved is not known:
-            pairs[gamma] = solved
-        evaluated[gamma] = solved
-        return solved
-
-    def excess(gamma):
-        return pair(gamma).rho / gamma**2 - 1.0
-
-    def feasible(gamma, solved):  # the central controller exists
-        return solved.rho < gamma**2
-
-    lqg = pair(np.inf)
+    search = _GammaSearch(
+        pencil,
+        B,
+        C,
+        memo={} if pairs is None else pairs,
+        max_pairs=max_pairs,
+        search_tol=search_tol,
+        filter_tol=filter_tol,
+        options=options,
+    )
+    lqg = search.pair(np.inf)
     gamma_mg = float(np.sqrt(1.0 + lqg.rho))
-
-    low, high, gamma = 1.0, np.inf, first * gamma_mg
+    gamma = first * gamma_mg
     if not gamma > 1:
         raise ValueError(f"first * gamma_MG = {gamma:.6g} must exceed 1 (beta = 1 - gamma^-2)")
+    low, high = _secant_bracket(search, lqg, gamma, rtol=rtol, secant_steps=secant_steps)
+    root = low
+    if high - low > rtol * low:
+        root = brentq(search.excess, low, high, xtol=rtol * low / 4, rtol=4 * np.finfo(float).eps)
+    gamma, best = _refined_pair(search, root, tol=tol)
+    logger.info(
+        "optimal gamma %.6g (McFarlane-Glover %.6g), %d pairs",
+        gamma,
+        gamma_mg,
+        len(search.evaluated),
+    )
+    return GammaResult(
+        gamma=gamma,
+        gamma_mg=gamma_mg,
+        pair=best,
+        lqg=lqg,
+        evaluations=tuple(search.evaluations()),
+        seconds=time.perf_counter() - start,
+    )
+
+
+def _feasible(gamma, pair):
+    """Whether the central controller of ``pair`` exists: ``rho(X Y) < gamma^2``."""
+    return pair.rho < gamma**2
+
+
+class _GammaSearch:
+    """The Riccati pairs evaluated by one search for the optimal gamma.
+
+    Parameters
+    ----------
+    pencil : Pencil
+    B : (n, m) ndarray
+    C : (p, n) ndarray
+    memo : MutableMapping
+        Solved pairs keyed by gamma, read and extended (see `optimal_gamma`).
+    max_pairs : int
+        Maximal number of gammas evaluated.
+    search_tol, filter_tol : float
+        Relative residuals of the control and filter equations.
+    options : dict
+        Passed to `lowrank.radi.radi`.
+
+    Attributes
+    ----------
+    evaluated : dict
+        The latest pair of every gamma evaluated, by gamma (``inf`` for LQG).
+    """
+
+    def __init__(self, pencil, B, C, *, memo, max_pairs, search_tol, filter_tol, options):
+        self.pencil, self.B, self.C = pencil, B, C
+        self.memo, self.max_pairs = memo, max_pairs
+        self.search_tol, self.filter_tol, self.options = search_tol, filter_tol, options
+        self.evaluated = {}
+
+    def evaluations(self):
+        """Every gamma evaluated and its ``rho(X Y)``: a list of pairs, ascending."""
+        return sorted((g, p.rho) for g, p in self.evaluated.items())
+
+    def pair(self, gamma, control_tol=None):
+        """The pair for ``gamma``, its control equation solved to ``control_tol``.
+
+        A pair of the memo or evaluated before is continued (`riccati_pair` with
+        ``resume``) and replaced in the memo if that solved anything.
+
+        Parameters
+        ----------
+        gamma : float
+        control_tol : float, optional
+            Default ``search_tol``.
+
+        Returns
+        -------
+        RiccatiPair
+
+        Raises
+        ------
+        np.linalg.LinAlgError
+            For a new gamma once ``max_pairs`` have been evaluated.
+        """
+        control_tol = self.search_tol if control_tol is None else control_tol
+        known = self.evaluated.get(gamma)
+        if known is None:
+            if len(self.evaluated) >= self.max_pairs:
+                raise np.linalg.LinAlgError(
+                    f"optimal_gamma: {self.max_pairs} Riccati pairs did not bracket/resolve "
+                    f"gamma; evaluated {self.evaluations()}"
+                )
+            known = self.memo.get(gamma)
+        solved = riccati_pair(
+            self.pencil,
+            self.B,
+            self.C,
+            gamma=gamma,
+            tol=control_tol,
+            filter_tol=self.filter_tol,
+            resume=known,
+            **self.options,
+        )
+        if solved is not known:
+            self.memo[gamma] = solved
+        self.evaluated[gamma] = solved
+        return solved
+
+    def excess(self, gamma):
+        """``rho(X Y) / gamma^2 - 1``: positive below the optimal gamma."""
+        return self.pair(gamma).rho / gamma**2 - 1.0
+
+
+def _secant_bracket(search, lqg, gamma, *, rtol, secant_steps):
+    """Bracket the optimal gamma by secant steps in ``x = gamma^-2``, from ``gamma``.
+
+    Each estimate is `_secant_gamma` of the two latest points ``(x, rho)`` (the first
+    two: the LQG pair at ``x = 0`` and ``gamma``), moved by ``rtol / 4`` towards the
+    side of the root the bracket still lacks; an estimate outside the bracket is
+    replaced by bisection, or by doubling ``gamma - 1`` while no gamma is feasible.
+
+    Returns
+    -------
+    low, high : float
+        An infeasible and a feasible gamma; ``high - low <= rtol * low`` if the secant
+        steps resolved the optimum.
+
+    Raises
+    ------
+    np.linalg.LinAlgError
+        If ``secant_steps`` evaluations found no feasible or no infeasible gamma.
+    """
+    low, high = 1.0, np.inf
     margin = rtol / 4
     points = [(0.0, lqg.rho)]  # (x, rho) with x = gamma^-2
     for _ in range(secant_steps):
-        solved = pair(gamma)
-        if feasible(gamma, solved):
+        solved = search.pair(gamma)
+        if _feasible(gamma, solved):
             high = gamma
         else:
             low = gamma
@@ -445,32 +550,38 @@ def optimal_gamma(
     if high == np.inf or low == 1.0:
         raise np.linalg.LinAlgError(
             f"optimal_gamma: {secant_steps} secant steps did not bracket gamma; "
-            f"evaluated {sorted((g, p.rho) for g, p in evaluated.items())}"
+            f"evaluated {search.evaluations()}"
         )
-    root = low
-    if high - low > rtol * low:
-        root = brentq(excess, low, high, xtol=rtol * low / 4, rtol=4 * np.finfo(float).eps)
-    # Keep the side where the central controller exists, at tol.
-    candidates = sorted(g for g, p in evaluated.items() if root <= g < np.inf and feasible(g, p))
-    for gamma in candidates:
-        best = pair(gamma, tol)
-        if feasible(gamma, best):
-            break
-    else:
-        raise np.linalg.LinAlgError(
-            f"optimal_gamma: no gamma feasible at search_tol {search_tol:.1e} stays feasible "
-            f"at tol {tol:.1e} (evaluated {candidates}); lower search_tol"
-        )
-    logger.info(
-        "optimal gamma %.6g (McFarlane-Glover %.6g), %d pairs", gamma, gamma_mg, len(evaluated)
+    return low, high
+
+
+def _refined_pair(search, root, *, tol):
+    """The smallest gamma evaluated at or above ``root`` that stays feasible at ``tol``.
+
+    The search's pairs have their control equations at ``search_tol`` only: each
+    feasible gamma from ``root`` up is continued to ``tol`` until one stays feasible.
+
+    Returns
+    -------
+    gamma : float
+    pair : RiccatiPair
+        Its control equation at ``tol``.
+
+    Raises
+    ------
+    np.linalg.LinAlgError
+        If none stays feasible.
+    """
+    candidates = sorted(
+        g for g, p in search.evaluated.items() if root <= g < np.inf and _feasible(g, p)
     )
-    return GammaResult(
-        gamma=gamma,
-        gamma_mg=gamma_mg,
-        pair=best,
-        lqg=lqg,
-        evaluations=tuple(sorted((g, p.rho) for g, p in evaluated.items())),
-        seconds=time.perf_counter() - start,
+    for gamma in candidates:
+        best = search.pair(gamma, tol)
+        if _feasible(gamma, best):
+            return gamma, best
+    raise np.linalg.LinAlgError(
+        f"optimal_gamma: no gamma feasible at search_tol {search.search_tol:.1e} stays "
+        f"feasible at tol {tol:.1e} (evaluated {candidates}); lower search_tol"
     )
 
 
