@@ -650,6 +650,482 @@ def _check_controller(controller, model):
     return A, B, C
 
 
+def _check_time_step(model, T, dt, scheme, allow_large_dt):
+    """Return the number of steps of ``[0, T]``; ValueError for a bad or too large ``dt``."""
+    if scheme not in SCHEMES:
+        raise ValueError(f"unknown scheme {scheme!r}: choose one of {SCHEMES}")
+    for name, value in (("dt", dt), ("T", T)):
+        if isinstance(value, bool) or not isinstance(value, int | float | np.floating):
+            raise ValueError(f"{name} must be a real number, got {value!r}")
+        if not (math.isfinite(value) and value > 0):
+            raise ValueError(f"time step and horizon must be positive: {name} = {value}")
+    steps = int(round(T / dt))
+    if steps < 1 or abs(steps * dt - T) > 1e-9 * T:
+        raise ValueError(f"T = {T} is not a positive multiple of dt = {dt}")
+    largest = largest_time_step(model.params, scheme)
+    if dt > largest * (1 + 1e-9) and not allow_large_dt:
+        period = _shedding_period(model.params)
+        raise ValueError(
+            f"dt = {dt} is too large for {scheme!r}: {period / dt:.3g} steps per vortex-"
+            f"shedding period of this flow (about {period:.3g} = D / (St U_mean), St = "
+            f"{_STROUHAL}), where {scheme!r} needs {_STEPS_PER_PERIOD[scheme]} to show the "
+            "growth of the wake's unstable mode to within 10 % (fewer damp it; 'sbdf2' at 6 "
+            f"showed decay instead of growth); the largest admissible dt is {largest:.3g}; "
+            "pass allow_large_dt=True to integrate anyway"
+        )
+    return steps
+
+
+def _check_counts(relinearize_every, relinearize_tol, checkpoint_every):
+    """ValueError unless the re-linearization and checkpoint options are admissible."""
+    if relinearize_every is not None and (
+        isinstance(relinearize_every, bool)
+        or not isinstance(relinearize_every, int)
+        or relinearize_every < 1
+    ):
+        raise ValueError(
+            f"relinearize_every must be a positive integer or None, got {relinearize_every!r}"
+        )
+    if relinearize_tol is not None and not (
+        isinstance(relinearize_tol, int | float | np.floating)
+        and not isinstance(relinearize_tol, bool)
+        and relinearize_tol > 0
+    ):
+        raise ValueError(f"relinearize_tol must be positive or None, got {relinearize_tol!r}")
+    if isinstance(checkpoint_every, bool) or not (
+        isinstance(checkpoint_every, int) and checkpoint_every > 0
+    ):
+        raise ValueError(f"checkpoint_every must be a positive integer, got {checkpoint_every!r}")
+
+
+def _check_y_ref(model, y_ref, controller):
+    """Return ``y_ref`` as a float (p,) vector or None; a controller requires one."""
+    if controller is not None and y_ref is None:
+        raise ValueError("a controller needs y_ref (e.g. model.outputs(v_inf))")
+    if y_ref is None:
+        return None
+    y_ref = np.asarray(y_ref, dtype=float)
+    if y_ref.shape != (model.C.shape[0],) or not np.all(np.isfinite(y_ref)):
+        raise ValueError(f"y_ref must be a finite ({model.C.shape[0]},) vector")
+    return y_ref
+
+
+def _check_divergence(model, v0):
+    """ValueError unless the initial velocity is consistent: ``J v0 = -J_D g``."""
+    g = model.lifting[model.dirichlet]
+    div = model.J @ v0 + model.J_D @ g
+    if np.linalg.norm(div) > 1e-8 * max(np.linalg.norm(model.J_D @ g), 1.0):
+        raise ValueError(
+            f"v0 is not divergence free (|J v0 + J_D g| = {np.linalg.norm(div):.2e}); start "
+            "from a steady state plus fem.timestepping.perturbation()"
+        )
+
+
+@dataclass(frozen=True, eq=False)
+class _Arguments:
+    """The checked arguments of :func:`simulate` (its parameters of the same names).
+
+    Attributes
+    ----------
+    scheme : str
+    dt : int or float
+        As given (the times are ``dt * arange``).
+    steps : int
+        ``T / dt``.
+    v0, v_ref : (n_v,) ndarray
+        Initial velocity and the reference velocity of the linearization.
+    controller : tuple of (k, k), (k, p), (m, k) ndarray, or None
+        ``(A_K, B_K, C_K)``.
+    y_ref : (p,) ndarray or None
+    record_forces : bool
+    checkpoint : pathlib.Path or None
+    checkpoint_every : int
+    relinearize_every : int or None
+    relinearize_tol : float or None
+    max_speed : float
+    backend : object
+        A direct backend of :mod:`lowrank.linsolve`.
+    """
+
+    scheme: str
+    dt: float
+    steps: int
+    v0: np.ndarray
+    v_ref: np.ndarray
+    controller: tuple | None
+    y_ref: np.ndarray | None
+    record_forces: bool
+    checkpoint: Path | None
+    checkpoint_every: int
+    relinearize_every: int | None
+    relinearize_tol: float | None
+    max_speed: float
+    backend: object
+
+
+def _check_arguments(
+    model,
+    v0,
+    *,
+    T,
+    dt,
+    scheme,
+    controller,
+    y_ref,
+    record_forces,
+    checkpoint,
+    checkpoint_every,
+    linearize_about,
+    relinearize_every,
+    relinearize_tol,
+    max_speed,
+    backend,
+    allow_large_dt,
+):
+    """Return the :class:`_Arguments` of :func:`simulate` (same parameters).
+
+    Raises
+    ------
+    ValueError
+        The first bad argument, named with its value and what is admissible; every
+        check comes before any matrix is assembled.
+    """
+    steps = _check_time_step(model, T, dt, scheme, allow_large_dt)
+    _check_counts(relinearize_every, relinearize_tol, checkpoint_every)
+    v0 = model.check_velocity(v0, "initial velocity v0")
+    controller = _check_controller(controller, model)
+    y_ref = _check_y_ref(model, y_ref, controller)
+    _check_divergence(model, v0)
+    backend = get_backend(backend)
+    if not hasattr(backend, "factor"):
+        raise ValueError(
+            f"simulate needs a direct backend ('superlu', 'pardiso'), got {backend!r}"
+        )
+    if max_speed is None:
+        g = model.lifting[model.dirichlet]
+        max_speed = 100.0 * max(np.abs(g).max(initial=0.0), np.abs(v0).max(), 1e-300)
+    return _Arguments(
+        scheme=scheme,
+        dt=dt,
+        steps=steps,
+        v0=v0,
+        v_ref=v0 if linearize_about is None else model.check_velocity(linearize_about),
+        controller=controller,
+        y_ref=y_ref,
+        record_forces=record_forces,
+        checkpoint=None if checkpoint is None else Path(checkpoint),
+        checkpoint_every=checkpoint_every,
+        relinearize_every=relinearize_every,
+        relinearize_tol=relinearize_tol,
+        max_speed=max_speed,
+        backend=backend,
+    )
+
+
+@dataclass(frozen=True)
+class _State:
+    """Everything step ``n`` needs: the flow and controller state after ``n`` steps.
+
+    Attributes
+    ----------
+    n : int
+        Steps taken.
+    v : (n_v,) ndarray
+    p : (n_p,) ndarray
+        Pressure of the last step.
+    x_K, x_K_prev : (k,) ndarray
+        Controller state after ``n`` and ``n - 1`` steps (BDF2 reads both).
+    extras : dict
+        The scheme's own history (``_CNAB2.initial_extras``).
+    """
+
+    n: int
+    v: np.ndarray
+    p: np.ndarray
+    x_K: np.ndarray  # noqa: N815 (the controller state)
+    x_K_prev: np.ndarray  # noqa: N815
+    extras: dict
+
+    def arrays(self):
+        """Return the state as the named arrays of a checkpoint."""
+        named = {"v": self.v, "x_K": self.x_K, "x_K_prev": self.x_K_prev, "p": self.p}
+        return {**named, **self.extras}
+
+
+class _ControlLoop:
+    """The controller closing the loop of each flow step (module docstring).
+
+    Without a controller ``C_K`` is (m, 0) and :meth:`close` passes the flow step
+    through.  With one, the flow step is affine in the control,
+    ``[v; p] = [v_0; p_0] + VB u``, and the Schur complement of the coupled step is
+    factorized whenever the flow matrix (``VB``) or the rule changes.
+    """
+
+    def __init__(self, model, controller, y_ref, dt):
+        self.C, self.n_v, self.dt = model.C, model.n_v, dt
+        m = model.B.shape[1]
+        self.A_K, self.B_K, self.C_K = (
+            controller if controller is not None else (None, None, np.zeros((m, 0)))
+        )
+        self.k = self.C_K.shape[1]
+        self.e_ref = np.zeros(model.C.shape[0]) if y_ref is None else y_ref
+        self._VB, self._rule, self._matrices = None, None, None
+
+    def close(self, old, v_free, p_free, VB, rule):
+        """Return ``(v, p, x_K)`` of the step from ``old`` (a :class:`_State`).
+
+        ``v_free, p_free`` are the step without control, ``VB`` ((n_v + n_p, m)) its
+        response to the control and ``rule`` ('cn', 'bdf1', 'bdf2') the scheme's rule.
+        """
+        if self.A_K is None:
+            return v_free, p_free, old.x_K
+        if VB is not self._VB or rule != self._rule:  # a new flow matrix: new Schur complement
+            self._matrices = self._schur_complement(self.C @ VB[: self.n_v], rule)
+            self._VB, self._rule = VB, rule
+        e_old = self.C @ old.v - self.e_ref
+        e_free = self.C @ v_free - self.e_ref
+        x_new, u = self._step(rule, old.x_K, old.x_K_prev, e_old, e_free)
+        return v_free + VB[: self.n_v] @ u, p_free + VB[self.n_v :] @ u, x_new
+
+    def _schur_complement(self, CVB, rule):
+        """Return the LU of the controller's Schur complement and the explicit matrix."""
+        A_K, dt, k = self.A_K, self.dt, self.k
+        G = self.B_K @ CVB @ self.C_K
+        if rule == "cn":
+            M = A_K + 0.5 * G
+            return la.lu_factor(np.eye(k) - 0.5 * dt * M), np.eye(k) + 0.5 * dt * M
+        lead = 1.0 if rule == "bdf1" else 1.5
+        return la.lu_factor(lead * np.eye(k) - dt * (A_K + G)), None
+
+    def _step(self, rule, x, x_prev, e_old, e_free):
+        """Return ``(x_K^{n+1}, u)``: the controller step and the control the flow sees."""
+        (lu, plus), dt = self._matrices, self.dt
+        if rule == "cn":
+            x_new = la.lu_solve(lu, plus @ x + 0.5 * dt * (self.B_K @ (e_old + e_free)))
+            return x_new, self.C_K @ (0.5 * (x + x_new))
+        history = x if rule == "bdf1" else 2.0 * x - 0.5 * x_prev
+        x_new = la.lu_solve(lu, history + dt * (self.B_K @ e_free))
+        return x_new, self.C_K @ x_new
+
+
+class _Forces:
+    """Drag, lift and pressure difference of each step, at the scheme's pressure time."""
+
+    names = ("t_f", "c_D", "c_L", "delta_p")
+
+    def __init__(self, flow):
+        self.flow = flow
+        self.functional = ForceFunctional(flow.model)
+
+    def record(self, history, rule, dt, old, new):
+        """Append to ``history`` the forces of the step from ``old`` to ``new`` (`_State`)."""
+        n, v, v_new = old.n, old.v, new.v
+        if rule == "cn":  # midpoint values, the time of the pressure
+            t_f, v_eval, v_t = (n + 0.5) * dt, 0.5 * (v + v_new), (v_new - v) / dt
+        elif rule == "bdf1":
+            t_f, v_eval, v_t = (n + 1) * dt, v_new, (v_new - v) / dt
+        else:
+            v_t = (1.5 * v_new - 2.0 * v + 0.5 * old.extras["v_prev"]) / dt
+            t_f, v_eval = (n + 1) * dt, v_new
+        x, x_t = self.flow.full(v_eval), np.zeros(self.flow.model.lifting.size)
+        x_t[self.flow.inner] = v_t
+        c_D, c_L, dp = self.functional(x, new.p, self.flow.convection(x), x_t)
+        for name, value in zip(self.names, (t_f, c_D, c_L, dp), strict=True):
+            history[name].append(value)
+
+
+@dataclass(frozen=True)
+class _Setup:
+    """What stays fixed over a run: the scheme, the control loop, the forces, the key.
+
+    Attributes
+    ----------
+    stepper : _CNAB2, _SBDF2 or _Trapezoidal
+        The flow step without control and its response to the control.
+    loop : _ControlLoop
+    forces : _Forces or None
+        When recorded.
+    key : str
+        The problem's checkpoint key (:func:`_checkpoint_key`).
+    """
+
+    stepper: object
+    loop: _ControlLoop
+    forces: _Forces | None
+    key: str
+
+    def factorizations(self):
+        """Return the sparse factorizations made so far."""
+        return self.stepper.solver.factorizations + getattr(
+            self.stepper, "extra_factorizations", 0
+        )
+
+
+def _setup(model, args):
+    """Return the :class:`_Setup` of a run: assemble and factorize the scheme's matrices."""
+    flow = _Flow(model)
+    B_plant = None if args.controller is None else model.B
+    stepper = _SCHEME_CLASSES[args.scheme](
+        flow,
+        args.dt,
+        B_plant,
+        args.backend,
+        args.v_ref,
+        every=args.relinearize_every,
+        tol=args.relinearize_tol,
+    )
+    return _Setup(
+        stepper=stepper,
+        loop=_ControlLoop(model, args.controller, args.y_ref, args.dt),
+        forces=_Forces(flow) if args.record_forces else None,
+        key=_checkpoint_key(model, args),
+    )
+
+
+def _checkpoint_key(model, args):
+    """Return the key naming the problem a checkpoint belongs to (JSON text)."""
+    controller = None if args.controller is None else _digest(*args.controller, args.y_ref)
+    return json.dumps(
+        {
+            "version": _CHECKPOINT_VERSION,
+            "scheme": args.scheme,
+            "dt": float(args.dt),
+            "level": model.level,
+            "n_v": model.n_v,
+            "params": [model.params.nu, model.params.U_max, model.params.eps],
+            "v0": _digest(args.v0),
+            "v_ref": _digest(args.v_ref),
+            "relinearize_every": args.relinearize_every,
+            "relinearize_tol": args.relinearize_tol,
+            "controller": controller,
+            "forces": bool(args.record_forces),
+        },
+        sort_keys=True,
+    )
+
+
+def _initial_state(model, args, setup):
+    """Return ``(state, history)`` at step 0, or at the checkpoint's step if one is found.
+
+    ``history`` holds the lists of the outputs ``'y'``, the controls ``'u'`` and, when
+    recorded, the forces (:attr:`_Forces.names`) of the steps taken so far.
+    """
+    found = None if args.checkpoint is None else _load_checkpoint(args.checkpoint, setup.key)
+    if found is None:
+        x_K = np.zeros(setup.loop.k)
+        extras = setup.stepper.initial_extras(args.v0)
+        state = _State(0, args.v0.copy(), np.zeros(model.n_p), x_K, x_K.copy(), extras)
+        history = {"y": [model.C @ args.v0], "u": [setup.loop.C_K @ x_K]}
+        if args.record_forces:
+            history.update({name: [] for name in _Forces.names})
+        return state, history
+    first, arrays, history = found
+    if first > args.steps:
+        raise ValueError(
+            f"checkpoint {args.checkpoint} is at step {first}, beyond the requested "
+            f"{args.steps} steps"
+        )
+    v, p, x_K, x_K_prev = (arrays.pop(name) for name in ("v", "p", "x_K", "x_K_prev"))
+    setup.stepper.resume(arrays)
+    logger.info("resuming from step %d (t = %.4f) of %s", first, first * args.dt, args.checkpoint)
+    return _State(first, v, p, x_K, x_K_prev, arrays), history
+
+
+def _step(setup, old):
+    """Return the :class:`_State` after the step from ``old`` and the rule it took.
+
+    ``(None, None)`` when the step's right-hand side overflowed (``old`` blew up).
+    """
+    try:
+        v_free, p_free, VB, extras, rule = setup.stepper.step(old.v, old.extras, old.n)
+    except _OverflowError:  # a finite v beyond max_speed whose convection overflowed
+        return None, None
+    v, p, x_K = setup.loop.close(old, v_free, p_free, VB, rule)
+    return _State(old.n + 1, v, p, x_K, old.x_K, extras), rule
+
+
+def _speed(state):
+    """Return ``max |v|`` of ``state``; inf if it overflowed (None) or is not finite."""
+    if state is None or not (np.all(np.isfinite(state.v)) and np.all(np.isfinite(state.x_K))):
+        return np.inf
+    return np.abs(state.v).max()
+
+
+def _integrate(model, args, setup, state, history, seconds, callback):
+    """Step from ``state`` to ``args.steps``; return the final :class:`_State`.
+
+    Appends to ``history``, writes the checkpoints and adds the stepping times to
+    ``seconds``.  :class:`BlowUpError` (with the last good state's trajectory) when a
+    step is not finite or exceeds ``args.max_speed``.
+    """
+    first, path = state.n, args.checkpoint
+    last_checkpoint = path if path is not None and path.exists() else None
+    wall, cpu = time.perf_counter(), time.process_time()
+    while state.n < args.steps:
+        new, rule = _step(setup, state)
+        speed = _speed(new)
+        if not (np.isfinite(speed) and speed <= args.max_speed):
+            seconds.update(_rates(wall, cpu, state.n - first))
+            trajectory = _trajectory(args, state, history, first, seconds)
+            raise _blow_up(args, speed, trajectory, last_checkpoint)
+        if setup.forces is not None:
+            setup.forces.record(history, rule, args.dt, state, new)
+        state = new
+        history["y"].append(model.C @ state.v)
+        history["u"].append(setup.loop.C_K @ state.x_K)
+        if callback is not None:
+            callback(state.n, state.n * args.dt, state.v, history["y"][-1])
+        due = state.n % args.checkpoint_every == 0
+        if path is not None and (due or state.n == args.steps):
+            _save_checkpoint(path, setup.key, state.n, state.arrays(), history)
+            last_checkpoint = path
+        if due:
+            logger.info(
+                "step %d, t = %.3f: |y - y_ref|_max = %.3e, |u| = %.3e",
+                state.n,
+                state.n * args.dt,
+                np.abs(history["y"][-1] - setup.loop.e_ref).max(),
+                np.abs(history["u"][-1]).max(initial=0.0),
+            )
+    seconds.update(_rates(wall, cpu, args.steps - first))
+    return state
+
+
+def _blow_up(args, speed, trajectory, checkpoint):
+    """Return the :class:`BlowUpError` of the step after ``trajectory`` (its last good state)."""
+    n = trajectory.steps
+    return BlowUpError(
+        f"solution blew up at step {n + 1} (t = {(n + 1) * args.dt:.4f}): max |v| = "
+        f"{speed:.3e} (limit {args.max_speed:.3e}); reduce dt or check the controller; "
+        f"last checkpoint: {checkpoint}",
+        step=n + 1,
+        trajectory=trajectory,
+        checkpoint=checkpoint,
+    )
+
+
+def _trajectory(args, state, history, first, seconds):
+    """Return the :class:`Trajectory` of ``history`` up to ``state`` (after ``state.n`` steps)."""
+    forces = None
+    if args.record_forces:
+        forces = ForceHistory(*(np.array(history[name]) for name in _Forces.names))
+    return Trajectory(
+        t=args.dt * np.arange(state.n + 1),
+        y=np.array(history["y"]),
+        u=np.array(history["u"]),
+        y_ref=None if args.y_ref is None else args.y_ref.copy(),
+        v=state.v.copy(),
+        p=state.p.copy(),
+        x_K=state.x_K.copy(),
+        forces=forces,
+        scheme=args.scheme,
+        dt=float(args.dt),
+        steps=state.n,
+        resumed_from=first,
+        seconds=seconds,
+    )
+
+
 def simulate(
     model,
     v0,
@@ -737,219 +1213,31 @@ def simulate(
     BlowUpError
         Non-finite or exploding velocity or controller state.
     """
-    if scheme not in SCHEMES:
-        raise ValueError(f"unknown scheme {scheme!r}: choose one of {SCHEMES}")
-    for name, value in (("dt", dt), ("T", T)):
-        if isinstance(value, bool) or not isinstance(value, int | float | np.floating):
-            raise ValueError(f"{name} must be a real number, got {value!r}")
-        if not (math.isfinite(value) and value > 0):
-            raise ValueError(f"time step and horizon must be positive: {name} = {value}")
-    steps = int(round(T / dt))
-    if steps < 1 or abs(steps * dt - T) > 1e-9 * T:
-        raise ValueError(f"T = {T} is not a positive multiple of dt = {dt}")
-    largest = largest_time_step(model.params, scheme)
-    if dt > largest * (1 + 1e-9) and not allow_large_dt:
-        period = _shedding_period(model.params)
-        raise ValueError(
-            f"dt = {dt} is too large for {scheme!r}: {period / dt:.3g} steps per vortex-"
-            f"shedding period of this flow (about {period:.3g} = D / (St U_mean), St = "
-            f"{_STROUHAL}), where {scheme!r} needs {_STEPS_PER_PERIOD[scheme]} to show the "
-            "growth of the wake's unstable mode to within 10 % (fewer damp it; 'sbdf2' at 6 "
-            f"showed decay instead of growth); the largest admissible dt is {largest:.3g}; "
-            "pass allow_large_dt=True to integrate anyway"
-        )
-    if relinearize_every is not None and (
-        isinstance(relinearize_every, bool)
-        or not isinstance(relinearize_every, int)
-        or relinearize_every < 1
-    ):
-        raise ValueError(
-            f"relinearize_every must be a positive integer or None, got {relinearize_every!r}"
-        )
-    if relinearize_tol is not None and not (
-        isinstance(relinearize_tol, int | float | np.floating)
-        and not isinstance(relinearize_tol, bool)
-        and relinearize_tol > 0
-    ):
-        raise ValueError(f"relinearize_tol must be positive or None, got {relinearize_tol!r}")
-    if isinstance(checkpoint_every, bool) or not (
-        isinstance(checkpoint_every, int) and checkpoint_every > 0
-    ):
-        raise ValueError(f"checkpoint_every must be a positive integer, got {checkpoint_every!r}")
-    v0 = model.check_velocity(v0, "initial velocity v0")
-    K_ctrl = _check_controller(controller, model)
-    if K_ctrl is not None and y_ref is None:
-        raise ValueError("a controller needs y_ref (e.g. model.outputs(v_inf))")
-    if y_ref is not None:
-        y_ref = np.asarray(y_ref, dtype=float)
-        if y_ref.shape != (model.C.shape[0],) or not np.all(np.isfinite(y_ref)):
-            raise ValueError(f"y_ref must be a finite ({model.C.shape[0]},) vector")
-    g = model.lifting[model.dirichlet]
-    div = model.J @ v0 + model.J_D @ g
-    if np.linalg.norm(div) > 1e-8 * max(np.linalg.norm(model.J_D @ g), 1.0):
-        raise ValueError(
-            f"v0 is not divergence free (|J v0 + J_D g| = {np.linalg.norm(div):.2e}); start "
-            "from a steady state plus fem.timestepping.perturbation()"
-        )
-    backend = get_backend(backend)
-    if not hasattr(backend, "factor"):
-        raise ValueError(
-            f"simulate needs a direct backend ('superlu', 'pardiso'), got {backend!r}"
-        )
-    v_ref = v0 if linearize_about is None else model.check_velocity(linearize_about)
-    if max_speed is None:
-        max_speed = 100.0 * max(np.abs(g).max(initial=0.0), np.abs(v0).max(), 1e-300)
-
+    args = _check_arguments(
+        model,
+        v0,
+        T=T,
+        dt=dt,
+        scheme=scheme,
+        controller=controller,
+        y_ref=y_ref,
+        record_forces=record_forces,
+        checkpoint=checkpoint,
+        checkpoint_every=checkpoint_every,
+        linearize_about=linearize_about,
+        relinearize_every=relinearize_every,
+        relinearize_tol=relinearize_tol,
+        max_speed=max_speed,
+        backend=backend,
+        allow_large_dt=allow_large_dt,
+    )
     start = time.perf_counter()
-    flow = _Flow(model)
-    B_plant = None if K_ctrl is None else model.B
-    stepper = _SCHEME_CLASSES[scheme](
-        flow, dt, B_plant, backend, v_ref, relinearize_every, relinearize_tol
-    )
-    functional = ForceFunctional(model) if record_forces else None
-
-    def force_eval(v, v_t, p):
-        x, x_t = flow.full(v), np.zeros(model.lifting.size)
-        x_t[flow.inner] = v_t
-        return functional(x, p, flow.convection(x), x_t)
-
-    k = 0 if K_ctrl is None else K_ctrl[0].shape[0]
-    m = model.B.shape[1]
-    A_K, B_K, C_K = K_ctrl if K_ctrl is not None else (None, None, np.zeros((m, 0)))
-    e_ref = np.zeros(model.C.shape[0]) if y_ref is None else y_ref
-
-    key = json.dumps(
-        {
-            "version": _CHECKPOINT_VERSION,
-            "scheme": scheme,
-            "dt": float(dt),
-            "level": model.level,
-            "n_v": model.n_v,
-            "params": [model.params.nu, model.params.U_max, model.params.eps],
-            "v0": _digest(v0),
-            "v_ref": _digest(v_ref),
-            "relinearize_every": relinearize_every,
-            "relinearize_tol": relinearize_tol,
-            "controller": None if K_ctrl is None else _digest(*K_ctrl, e_ref),
-            "forces": bool(record_forces),
-        },
-        sort_keys=True,
-    )
-    path = None if checkpoint is None else Path(checkpoint)
-    first = 0
-    found = None if path is None else _load_checkpoint(path, key)
-    if found is not None:
-        first, state, history = found
-        v, x_K = state.pop("v"), state.pop("x_K")
-        p, x_K_prev = state.pop("p"), state.pop("x_K_prev")
-        extras = state
-        stepper.resume(extras)
-        logger.info("resuming from step %d (t = %.4f) of %s", first, first * dt, path)
-    else:
-        v, x_K, p = v0.copy(), np.zeros(k), np.zeros(model.n_p)
-        x_K_prev = x_K.copy()
-        extras = stepper.initial_extras(v0)
-        history = {"y": [model.C @ v0], "u": [C_K @ x_K]}
-        if record_forces:
-            history.update({"t_f": [], "c_D": [], "c_L": [], "delta_p": []})
-    setup = time.perf_counter() - start
-
-    def trajectory(n):
-        forces = None
-        if record_forces:
-            forces = ForceHistory(
-                *(np.array(history[name]) for name in ("t_f", "c_D", "c_L", "delta_p"))
-            )
-        return Trajectory(
-            t=dt * np.arange(n + 1),
-            y=np.array(history["y"]),
-            u=np.array(history["u"]),
-            y_ref=None if y_ref is None else y_ref.copy(),
-            v=v.copy(),
-            p=p.copy(),
-            x_K=x_K.copy(),
-            forces=forces,
-            scheme=scheme,
-            dt=float(dt),
-            steps=n,
-            resumed_from=first,
-            seconds=seconds,
-        )
-
-    if first > steps:
-        raise ValueError(
-            f"checkpoint {path} is at step {first}, beyond the requested {steps} steps"
-        )
-    VB_last, rule_last = None, None
-    seconds = {"setup": setup}
-    last_checkpoint = path if path is not None and path.exists() else None
-    wall, cpu = time.perf_counter(), time.process_time()
-    for n in range(first, steps):
-        try:
-            v_free, p_free, VB, new_extras, rule = stepper.step(v, extras, n)
-        except _OverflowError:  # a finite v beyond max_speed whose convection overflowed
-            v_free = None
-        if v_free is None:
-            v_new, x_new = None, x_K
-        elif K_ctrl is None:
-            v_new, p_new, x_new = v_free, p_free, x_K
-        else:
-            if VB is not VB_last or rule != rule_last:  # a new flow matrix: new Schur complement
-                matrices = _controller_matrices(A_K, B_K, C_K, model.C @ VB[: model.n_v], dt, rule)
-                VB_last, rule_last = VB, rule
-            e_old = model.C @ v - e_ref
-            e_free = model.C @ v_free - e_ref
-            x_new, u = _controller_step(matrices, rule, x_K, x_K_prev, e_old, e_free, dt, B_K, C_K)
-            v_new = v_free + VB[: model.n_v] @ u
-            p_new = p_free + VB[model.n_v :] @ u
-        finite = v_new is not None and bool(
-            np.all(np.isfinite(v_new)) and np.all(np.isfinite(x_new))
-        )
-        speed = np.abs(v_new).max() if finite else np.inf
-        if not (finite and speed <= max_speed):
-            seconds.update(_rates(wall, cpu, n - first))
-            raise BlowUpError(
-                f"solution blew up at step {n + 1} (t = {(n + 1) * dt:.4f}): max |v| = "
-                f"{speed:.3e} (limit {max_speed:.3e}); reduce dt or check the controller; "
-                f"last checkpoint: {last_checkpoint}",
-                step=n + 1,
-                trajectory=trajectory(n),
-                checkpoint=last_checkpoint,
-            )
-        if record_forces:
-            if rule == "cn":  # midpoint values, the time of the pressure
-                t_f, x_eval, x_t = (n + 0.5) * dt, 0.5 * (v + v_new), (v_new - v) / dt
-            elif rule == "bdf1":
-                t_f, x_eval, x_t = (n + 1) * dt, v_new, (v_new - v) / dt
-            else:
-                x_t = (1.5 * v_new - 2.0 * v + 0.5 * extras["v_prev"]) / dt
-                t_f, x_eval = (n + 1) * dt, v_new
-            c_D, c_L, dp = force_eval(x_eval, x_t, p_new)
-            for name, value in (("t_f", t_f), ("c_D", c_D), ("c_L", c_L)):
-                history[name].append(value)
-            history["delta_p"].append(dp)
-        v, p, x_K, x_K_prev, extras = v_new, p_new, x_new, x_K, new_extras
-        history["y"].append(model.C @ v)
-        history["u"].append(C_K @ x_K)
-        if callback is not None:
-            callback(n + 1, (n + 1) * dt, v, history["y"][-1])
-        if path is not None and ((n + 1) % checkpoint_every == 0 or n + 1 == steps):
-            state = {"v": v, "x_K": x_K, "x_K_prev": x_K_prev, "p": p, **extras}
-            _save_checkpoint(path, key, n + 1, state, history)
-            last_checkpoint = path
-        if (n + 1) % checkpoint_every == 0:
-            logger.info(
-                "step %d, t = %.3f: |y - y_ref|_max = %.3e, |u| = %.3e",
-                n + 1,
-                (n + 1) * dt,
-                np.abs(history["y"][-1] - e_ref).max(),
-                np.abs(history["u"][-1]).max(initial=0.0),
-            )
-    seconds.update(_rates(wall, cpu, steps - first))
-    seconds["factorizations"] = stepper.solver.factorizations + getattr(
-        stepper, "extra_factorizations", 0
-    )
-    return trajectory(steps)
+    setup = _setup(model, args)
+    state, history = _initial_state(model, args, setup)
+    first, seconds = state.n, {"setup": time.perf_counter() - start}
+    state = _integrate(model, args, setup, state, history, seconds, callback)
+    seconds["factorizations"] = setup.factorizations()
+    return _trajectory(args, state, history, first, seconds)
 
 
 def _rates(wall, cpu, count):
@@ -960,25 +1248,3 @@ def _rates(wall, cpu, count):
         "per_step": stepping / per,
         "per_step_cpu": (time.process_time() - cpu) / per,
     }
-
-
-def _controller_matrices(A_K, B_K, C_K, CVB, dt, rule):
-    """Return the LU of the controller's Schur complement and the explicit matrix."""
-    k = A_K.shape[0]
-    G = B_K @ CVB @ C_K
-    if rule == "cn":
-        M = A_K + 0.5 * G
-        return la.lu_factor(np.eye(k) - 0.5 * dt * M), np.eye(k) + 0.5 * dt * M
-    lead = 1.0 if rule == "bdf1" else 1.5
-    return la.lu_factor(lead * np.eye(k) - dt * (A_K + G)), None
-
-
-def _controller_step(matrices, rule, x, x_prev, e_old, e_free, dt, B_K, C_K):
-    """Return ``(x_K^{n+1}, u)``: the controller step and the control the flow sees."""
-    lu, plus = matrices
-    if rule == "cn":
-        x_new = la.lu_solve(lu, plus @ x + 0.5 * dt * (B_K @ (e_old + e_free)))
-        return x_new, C_K @ (0.5 * (x + x_new))
-    history = x if rule == "bdf1" else 2.0 * x - 0.5 * x_prev
-    x_new = la.lu_solve(lu, history + dt * (B_K @ e_free))
-    return x_new, C_K @ x_new
