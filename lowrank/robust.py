@@ -406,7 +406,7 @@ def optimal_gamma(
     root = low
     if high - low > rtol * low:
         root = brentq(search.excess, low, high, xtol=rtol * low / 4, rtol=4 * np.finfo(float).eps)
-    gamma, best = _refined_pair(search, root, tol=tol)
+    gamma, best = _refined_pair(search, root, tol=tol, rtol=rtol)
     logger.info(
         "optimal gamma %.6g (McFarlane-Glover %.6g), %d pairs",
         gamma,
@@ -555,11 +555,14 @@ def _secant_bracket(search, lqg, gamma, *, rtol, secant_steps):
     return low, high
 
 
-def _refined_pair(search, root, *, tol):
+def _refined_pair(search, root, *, tol, rtol):
     """The smallest gamma evaluated at or above ``root`` that stays feasible at ``tol``.
 
     The search's pairs have their control equations at ``search_tol`` only: each
     feasible gamma from ``root`` up is continued to ``tol`` until one stays feasible.
+    It must lie within ``rtol`` of ``root``: a farther one (on a test plant with
+    ``search_tol = 1e-2`` the McFarlane-Glover pair, 1.3 % above the optimum at
+    ``rtol = 1e-6``) is no optimum to ``rtol``.
 
     Returns
     -------
@@ -570,18 +573,21 @@ def _refined_pair(search, root, *, tol):
     Raises
     ------
     np.linalg.LinAlgError
-        If none stays feasible.
+        If none stays feasible within ``rtol`` of ``root``.
     """
     candidates = sorted(
-        g for g, p in search.evaluated.items() if root <= g < np.inf and _feasible(g, p)
+        g
+        for g, p in search.evaluated.items()
+        if root <= g <= root * (1 + rtol) and _feasible(g, p)
     )
     for gamma in candidates:
         best = search.pair(gamma, tol)
         if _feasible(gamma, best):
             return gamma, best
     raise np.linalg.LinAlgError(
-        f"optimal_gamma: no gamma feasible at search_tol {search.search_tol:.1e} stays "
-        f"feasible at tol {tol:.1e} (evaluated {candidates}); lower search_tol"
+        f"optimal_gamma: no gamma within rtol {rtol:.1e} of the root {root:.8g} that is "
+        f"feasible at search_tol {search.search_tol:.1e} stays feasible at tol {tol:.1e} "
+        f"(candidates {candidates}); lower search_tol"
     )
 
 

@@ -410,3 +410,11 @@ def test_controllers_are_verified_on_their_design_loop(plant, gamma_result, monk
     monkeypatch.setattr(robust, "_balanced_plant", reversed_inputs)
     with pytest.raises(UnstableSystemError, match="central controller with its plant"):
         central_controller(pencil, B, C, pair)
+
+
+def test_optimal_gamma_refuses_a_gamma_farther_than_rtol(plant):
+    A, B, C, pencil = plant
+    # with control equations this loose the pairs near the root do not stay feasible at
+    # tol, and the next feasible one evaluated was the McFarlane-Glover pair (1.3 % high)
+    with pytest.raises(np.linalg.LinAlgError, match="within rtol"):
+        optimal_gamma(pencil, B, C, rtol=1e-6, search_tol=1e-2)
