@@ -956,9 +956,9 @@ class _Setup:
 
     def factorizations(self):
         """Return the sparse factorizations made so far."""
-        return self.stepper.solver.factorizations + getattr(
-            self.stepper, "extra_factorizations", 0
-        )
+        solver = self.stepper.solver  # None until the first step of 'trapezoidal'
+        made = 0 if solver is None else solver.factorizations
+        return made + getattr(self.stepper, "extra_factorizations", 0)
 
 
 def _setup(model, args):

@@ -225,6 +225,18 @@ def test_interrupted_run_resumes_to_the_same_trajectory(
         np.testing.assert_array_equal(getattr(resumed.forces, name), getattr(full.forces, name))
 
 
+@pytest.mark.parametrize("scheme", ts.SCHEMES)
+def test_a_finished_run_resumes_at_its_end(model, start, tmp_path, scheme):
+    # No step is left: 'trapezoidal' (one matrix per step) factorizes nothing.
+    options = dict(T=2 * DT, scheme=scheme, checkpoint=tmp_path / "run.npz")
+    full = ts.simulate(model, start, **options)
+    again = ts.simulate(model, start, **options)
+    assert again.resumed_from == again.steps == 2
+    for name in ("t", "y", "u", "v", "p", "x_K"):
+        np.testing.assert_array_equal(getattr(again, name), getattr(full, name))
+    assert again.seconds["factorizations"] == (0 if scheme == "trapezoidal" else 1)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("scheme", ["cnab2", "sbdf2"])
 def test_relinearized_schemes_follow_the_paper_scheme(model, steady, smooth_start, scheme):
