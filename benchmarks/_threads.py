@@ -30,7 +30,13 @@ import os
 
 from threadpoolctl import threadpool_limits
 
-__all__ = ["add_threads_argument", "check_threads", "limit_threads", "limit_worker_threads"]
+__all__ = [
+    "add_threads_argument",
+    "check_threads",
+    "limit_threads",
+    "limit_worker_threads",
+    "positive_int",
+]
 
 HELP = (
     "BLAS threads (default 1: on 2 shared cores threaded BLAS made the sparse solves 5-50x slower)"
@@ -45,18 +51,32 @@ def check_threads(threads):
     return threads
 
 
-def _parse(text):
-    try:
-        return check_threads(int(text))
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"--threads takes an integer >= 1, got {text!r}"
-        ) from None
+def positive_int(option):
+    """Return an argparse ``type`` for ``option`` that takes an integer >= 1.
+
+    Parameters
+    ----------
+    option : str
+        The option named in the error message, e.g. ``"--workers"``.
+    """
+
+    def parse(text):
+        try:
+            value = int(text)
+        except ValueError:
+            value = 0
+        if value < 1:
+            raise argparse.ArgumentTypeError(f"{option} takes an integer >= 1, got {text!r}")
+        return value
+
+    return parse
 
 
 def add_threads_argument(parser):
     """Add ``--threads N`` (default 1) to an `argparse.ArgumentParser`."""
-    parser.add_argument("--threads", type=_parse, default=1, metavar="N", help=HELP)
+    parser.add_argument(
+        "--threads", type=positive_int("--threads"), default=1, metavar="N", help=HELP
+    )
 
 
 @contextlib.contextmanager

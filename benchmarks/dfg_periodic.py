@@ -210,7 +210,12 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--case", default="2D-2", choices=["2D-2"], help="DFG case")
     parser.add_argument(
-        "--level", type=int, nargs="+", default=[fem.DEFAULT_LEVEL], help="mesh levels"
+        "--level",
+        type=int,
+        nargs="+",
+        default=[fem.DEFAULT_LEVEL],
+        metavar="L",
+        help="mesh levels",
     )
     parser.add_argument(
         "--scheme",
@@ -231,7 +236,9 @@ def main(argv=None):
     )
     parser.add_argument("--measure", type=float, default=2.0, help="seconds per scheme")
     parser.add_argument("--discard", type=float, default=0.7, help="seconds not analyzed")
-    parser.add_argument("--out", default="results/dfg_2d2.json", help="JSON result file")
+    parser.add_argument(
+        "--out", default="results/dfg_2d2.json", metavar="FILE", help="JSON result file"
+    )
     add_threads_argument(parser)
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)

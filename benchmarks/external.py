@@ -53,7 +53,9 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--nu", type=float, default=1e-3, help="viscosity (1e-3: Re = 100)")
     parser.add_argument("--no-cache", action="store_true", help="recompute the steady state")
-    parser.add_argument("--out", default="results/external.json", help="JSON result file")
+    parser.add_argument(
+        "--out", default="results/external.json", metavar="FILE", help="JSON result file"
+    )
     add_threads_argument(parser)
     args = parser.parse_args(argv)
     if not args.nu > 0:

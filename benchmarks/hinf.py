@@ -40,8 +40,14 @@ from types import SimpleNamespace
 import numpy as np
 import scipy.optimize as sopt
 
-from benchmarks._threads import add_threads_argument, limit_threads, limit_worker_threads
+from benchmarks._threads import (
+    add_threads_argument,
+    limit_threads,
+    limit_worker_threads,
+    positive_int,
+)
 from lowrank.hinf import hinf_norm
+from lowrank.linsolve import available_backends
 from lowrank.transfer import DenseSystem, DescriptorSystem
 
 logger = logging.getLogger("benchmarks.hinf")
@@ -349,15 +355,19 @@ def kernels(points=4000, sizes=((20, 2), (100, 4), (200, 4))):
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--out", default="results/hinf.json", help="JSON result file")
+    parser.add_argument(
+        "--out", default="results/hinf.json", metavar="FILE", help="JSON result file"
+    )
     parser.add_argument(
         "--cases", default="brute,picard,coprime", help="comma-separated cases (module docstring)"
     )
     parser.add_argument("--rtol", type=float, default=1e-6, help="relative tolerance of hinf_norm")
     parser.add_argument("--re", type=float, default=60.0, help="stable Reynolds number")
-    parser.add_argument("--brute-level", type=int, default=0, help="mesh level of 'brute'")
     parser.add_argument(
-        "--level", type=int, default=2, help="mesh level of 'picard' and 'coprime'"
+        "--brute-level", type=int, default=0, metavar="L", help="mesh level of 'brute'"
+    )
+    parser.add_argument(
+        "--level", type=int, default=2, metavar="L", help="mesh level of 'picard' and 'coprime'"
     )
     parser.add_argument("--step", type=int, default=5, help="Picard iterate of 'picard'")
     parser.add_argument(
@@ -378,10 +388,18 @@ def main(argv=None):
         help="frequency range of the sweeps",
     )
     parser.add_argument(
-        "--workers", type=int, default=2, help="processes for the parallel frequency evaluations"
+        "--workers",
+        type=positive_int("--workers"),
+        default=2,
+        metavar="N",
+        help="processes for the parallel frequency evaluations",
     )
     parser.add_argument(
-        "--backend", default="superlu", help="shifted-solve backend of the pencils"
+        "--backend",
+        default="superlu",
+        choices=available_backends(),
+        metavar="NAME",
+        help="shifted-solve backend of the pencils, one of %(choices)s",
     )
     parser.add_argument(
         "--kernels", action="store_true", help="also time the numba kernels against NumPy"

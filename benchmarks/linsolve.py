@@ -15,7 +15,7 @@ Schur approximations, and the error against a direct solve.
 Usage::
 
     python -m benchmarks.linsolve --out results/linsolve.json
-    python -m benchmarks.linsolve --levels 2 5 --out results/linsolve.json
+    python -m benchmarks.linsolve --level 2 5 --out results/linsolve.json
 """
 
 from __future__ import annotations
@@ -420,18 +420,22 @@ def main(argv=None):
         help="matrices: the FEniCS model, the fem cylinder wake, a small test channel",
     )
     parser.add_argument(
-        "--levels",
-        nargs="*",
+        "--level",
+        nargs="+",
         type=int,
         default=[2, 5],
-        help="fem mesh levels for --models cylinder",
+        dest="levels",
+        metavar="L",
+        help="fem mesh levels of the direct study (--models cylinder)",
     )
     parser.add_argument(
-        "--krylov-levels",
-        nargs="*",
+        "--krylov-level",
+        nargs="+",
         type=int,
         default=[0, 2, 4],
-        help="fem levels for the Krylov study",
+        dest="krylov_levels",
+        metavar="L",
+        help="fem mesh levels of the Krylov study (--models cylinder)",
     )
     parser.add_argument(
         "--timeout", type=float, default=300.0, help="seconds per direct configuration"
@@ -452,7 +456,9 @@ def main(argv=None):
     )
     parser.add_argument("--skip-direct", action="store_true", help="no direct-backend study")
     parser.add_argument("--skip-krylov", action="store_true", help="no Krylov study")
-    parser.add_argument("--out", default="results/linsolve.json", help="JSON result file")
+    parser.add_argument(
+        "--out", default="results/linsolve.json", metavar="FILE", help="JSON result file"
+    )
     add_threads_argument(parser)
     args = parser.parse_args(argv)
     with limit_threads(args.threads):

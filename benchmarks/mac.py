@@ -5,7 +5,7 @@ The control Riccati equation (``trans=True``, LQG, ``beta = 1``)
     A^T X E + E^T X A - E^T X B B^T X E + C^T C = 0
 
 of :func:`benchmarks.models.mac_stokes` (``n x n`` cells, nu = 1, m = p = 5), projected on
-``ker J``, is solved by RADI to ``--tol`` with every backend in ``--backends``.  Per
+``ker J``, is solved by RADI to ``--tol`` with every backend in ``--backend``.  Per
 backend the JSON record holds the RADI steps, the sparse factorizations (rejected ones
 included), the CPU seconds (``time.process_time``, pencil set-up and RADI), the relative
 residual recomputed from the factor by :func:`lowrank.riccati_residual`, and the method
@@ -66,14 +66,20 @@ def main(argv=None):
     parser.add_argument("--cells", type=int, default=100, help="cells per side")
     parser.add_argument("--tol", type=float, default=1e-10, help="relative Riccati residual")
     parser.add_argument(
-        "--backends",
+        "--backend",
         nargs="+",
         default=[name for name in available_backends() if name != "krylov"],
         choices=available_backends(),
-        help="shifted-solve backends compared (default: the direct ones available)",
+        dest="backends",
+        metavar="NAME",
+        help="shifted-solve backends compared, any of %(choices)s (default: the direct ones)",
     )
     parser.add_argument(
-        "--out", type=Path, default=Path("results/mac_stokes_radi.json"), help="JSON result file"
+        "--out",
+        type=Path,
+        default=Path("results/mac_stokes_radi.json"),
+        metavar="FILE",
+        help="JSON result file",
     )
     add_threads_argument(parser)
     args = parser.parse_args(argv)

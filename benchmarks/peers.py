@@ -538,7 +538,9 @@ def main(argv=None):
         default=600.0,
         help="seconds after which a PyM.E.S.S. run is stopped (it does not converge on external)",
     )
-    parser.add_argument("--out", default="results/peers.json", help="JSON result file")
+    parser.add_argument(
+        "--out", default="results/peers.json", metavar="FILE", help="JSON result file"
+    )
     parser.add_argument("-v", "--verbose", action="store_true", help="log every iteration")
     add_threads_argument(parser)
     args = parser.parse_args(argv)

@@ -43,9 +43,13 @@ def convection_time(model, v, *, repeat=5):
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--level", type=int, default=fem.DEFAULT_LEVEL, help="mesh level")
+    parser.add_argument(
+        "--level", type=int, default=fem.DEFAULT_LEVEL, metavar="L", help="mesh level"
+    )
     parser.add_argument("--steps", type=int, default=10, help="Picard iterates kept")
-    parser.add_argument("--out", default="results/picard.json", help="JSON result file")
+    parser.add_argument(
+        "--out", default="results/picard.json", metavar="FILE", help="JSON result file"
+    )
     parser.add_argument("--cache", action="store_true", help="use the on-disk caches")
     parser.add_argument(
         "--eigenvalues",

@@ -152,7 +152,9 @@ def main(argv=None):
         default="fenics",
         help="the FEniCS model (fem.fenics) or the fem cylinder wake",
     )
-    parser.add_argument("--level", type=int, default=2, help="mesh level (--model cylinder)")
+    parser.add_argument(
+        "--level", type=int, default=2, metavar="L", help="mesh level (--model cylinder)"
+    )
     parser.add_argument("--re", type=float, default=100.0, help="Reynolds number by inflow peak")
     parser.add_argument(
         "--u-max", type=float, default=1.0, help="inflow peak velocity (--model cylinder)"
@@ -182,6 +184,7 @@ def main(argv=None):
         "--out",
         type=Path,
         default=None,
+        metavar="FILE",
         help="JSON result file (default results/riccati_MODEL.json)",
     )
     add_threads_argument(parser)

@@ -1,6 +1,6 @@
 """Scaling study: the cost of every pipeline stage against the mesh level.
 
-``python -m benchmarks.scaling --levels 0 1 2 3 --out results/scaling.json`` runs, per
+``python -m benchmarks.scaling --level 0 1 2 3 --out results/scaling.json`` runs, per
 mesh level and in a fresh child process (so that peak memory is per level and a crash
 loses one level only), the stages
 
@@ -53,7 +53,7 @@ from benchmarks._threads import add_threads_argument, limit_threads, limit_worke
 from fem.cache import Store, check_writable
 from fem.mesh import cylinder_mesh
 from lowrank.hinf import HinfResult, hinf_norm
-from lowrank.linsolve import DEFAULT_BACKEND
+from lowrank.linsolve import DEFAULT_BACKEND, available_backends
 from lowrank.results import RiccatiResult
 from lowrank.robust import (
     GammaResult,
@@ -339,9 +339,21 @@ def plot(records, exponents, path):
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--levels", type=int, nargs="+", default=[0, 1, 2, 3], help="mesh levels")
     parser.add_argument(
-        "--out", type=Path, default=Path("results/scaling.json"), help="JSON result file, extended"
+        "--level",
+        type=int,
+        nargs="+",
+        default=[0, 1, 2, 3],
+        dest="levels",
+        metavar="L",
+        help="mesh levels",
+    )
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=Path("results/scaling.json"),
+        metavar="FILE",
+        help="JSON result file, extended",
     )
     parser.add_argument("--png", type=Path, default=None, help="default: --out with .png")
     parser.add_argument("--ell", type=int, default=8, help="Picard iterate linearized about")
@@ -355,9 +367,11 @@ def main(argv=None):
     parser.add_argument("--gamma", action="store_true", help="also search the optimal gamma")
     parser.add_argument(
         "--backend",
-        choices=["pardiso", "superlu", "krylov"],
+        choices=available_backends(),
         default=None,
-        help="force a backend (default: direct while the memory estimate fits, else krylov)",
+        metavar="NAME",
+        help="force a backend, one of %(choices)s (default: direct while the memory estimate "
+        "fits, else krylov)",
     )
     parser.add_argument(
         "--memory-gb",
@@ -368,7 +382,7 @@ def main(argv=None):
     parser.add_argument("--tol", type=float, default=1e-10, help="Riccati relative residual")
     parser.add_argument("--maxiter", type=int, default=600, help="RADI steps per equation")
     parser.add_argument(
-        "--force", action="store_true", help="recompute the --levels already in --out"
+        "--force", action="store_true", help="recompute the --level values already in --out"
     )
     add_threads_argument(parser)
     args = parser.parse_args(argv)

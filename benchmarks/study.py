@@ -34,8 +34,8 @@ arguments and results are plain picklable data, as separate worker processes nee
 Engines, same code::
 
     # serially, in this process
-    python -m benchmarks.study --levels 0 1 --ells 3 5 --re 80 100 --kind steady \
-        --table results/study.json
+    python -m benchmarks.study --level 0 1 --ells 3 5 --re 80 100 --kind steady \
+        --out results/study.json
     # this machine, N processes: concurrent.futures.ProcessPoolExecutor (spawn)
     python -m benchmarks.study ... --workers 2
     # this machine, a dask.distributed LocalCluster of N single-thread worker processes
@@ -71,7 +71,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import fem
-from benchmarks._threads import add_threads_argument, check_threads, limit_threads
+from benchmarks._threads import add_threads_argument, check_threads, limit_threads, positive_int
 
 logger = logging.getLogger("benchmarks.study")
 
@@ -389,7 +389,9 @@ def main(argv=None):
         description=__doc__.splitlines()[0],
         epilog="See the module docstring for running on a dask cluster.",
     )
-    parser.add_argument("--levels", type=int, nargs="+", default=[0], help="mesh levels")
+    parser.add_argument(
+        "--level", type=int, nargs="+", default=[0], dest="levels", metavar="L", help="mesh levels"
+    )
     parser.add_argument("--ells", type=int, nargs="+", default=[3, 5], help="Picard iterates l")
     parser.add_argument("--re", type=float, nargs="+", default=[100.0], help="by inflow peak")
     parser.add_argument(
@@ -399,14 +401,26 @@ def main(argv=None):
         help="steady: rel_err of v_l; table1: a Table 1 row",
     )
     parser.add_argument(
-        "--table",
+        "--out",
         type=Path,
         default=Path("results/study.json"),
+        dest="table",
+        metavar="FILE",
         help="JSON table, extended (a .csv beside it)",
     )
     engine = parser.add_mutually_exclusive_group()
-    engine.add_argument("--workers", type=int, help="ProcessPoolExecutor with N processes")
-    engine.add_argument("--dask-local", type=int, metavar="N", help="dask LocalCluster of N")
+    engine.add_argument(
+        "--workers",
+        type=positive_int("--workers"),
+        metavar="N",
+        help="ProcessPoolExecutor with N processes",
+    )
+    engine.add_argument(
+        "--dask-local",
+        type=positive_int("--dask-local"),
+        metavar="N",
+        help="dask LocalCluster of N",
+    )
     engine.add_argument("--scheduler", help="dask scheduler address, e.g. tcp://host:8786")
     add_threads_argument(parser)
     args = parser.parse_args(argv)
@@ -417,9 +431,6 @@ def main(argv=None):
         tasks = tasks_grid(args.kind, args.levels, args.ells, args.re)
     except ValueError as error:
         parser.error(str(error))
-    for n in (args.workers, args.dask_local):
-        if n is not None and n < 1:
-            parser.error("the number of workers must be at least 1")
 
     if args.workers is not None:
         context = multiprocessing.get_context("spawn")  # fresh interpreters, as dask's

@@ -45,7 +45,12 @@ from pathlib import Path
 import numpy as np
 
 import fem
-from benchmarks._threads import add_threads_argument, limit_threads, limit_worker_threads
+from benchmarks._threads import (
+    add_threads_argument,
+    limit_threads,
+    limit_worker_threads,
+    positive_int,
+)
 from fem.cache import Store, check_writable, load, save
 from lowrank.hinf import hinf_norm
 from lowrank.results import RiccatiResult
@@ -269,14 +274,20 @@ def markdown(rows):
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--level", type=int, default=fem.DEFAULT_LEVEL, help="mesh level")
+    parser.add_argument(
+        "--level", type=int, default=fem.DEFAULT_LEVEL, metavar="L", help="mesh level"
+    )
     parser.add_argument(
         "--ells", type=int, nargs="+", default=[3, 5, 6, 7, 8, 10], help="Picard iterates l (rows)"
     )
     parser.add_argument("--re", type=float, default=100.0, help="Reynolds number by inflow peak")
     parser.add_argument("--u-max", type=float, default=1.0, help="inflow peak velocity")
     parser.add_argument(
-        "--out", type=Path, default=Path("results/table1.json"), help="JSON result file"
+        "--out",
+        type=Path,
+        default=Path("results/table1.json"),
+        metavar="FILE",
+        help="JSON result file",
     )
     parser.add_argument(
         "--gamma-factor",
@@ -285,14 +296,18 @@ def main(argv=None):
         help="controller gamma relative to the McFarlane-Glover one (> 1)",
     )
     parser.add_argument("--no-cache", action="store_true", help="recompute cached rows")
-    parser.add_argument("--workers", type=int, default=2, help="rows computed at a time")
+    parser.add_argument(
+        "--workers",
+        type=positive_int("--workers"),
+        default=2,
+        metavar="N",
+        help="rows computed at a time",
+    )
     add_threads_argument(parser)
     args = parser.parse_args(argv)
     _configure_logging()
     if args.gamma_factor <= 1:
         parser.error("--gamma-factor must be larger than 1")
-    if args.workers < 1:
-        parser.error("--workers must be at least 1")
     if not 0 < args.u_max < float("inf"):  # from_reynolds would blame the viscosity
         parser.error(f"--u-max must be a positive finite velocity, got {args.u_max}")
     try:

@@ -98,21 +98,98 @@ class _ParsedError(Exception):
         self.parser = parser
 
 
-@pytest.mark.parametrize("name", SCRIPTS)
-def test_every_cli_option_has_help(name, monkeypatch):
+def _parser(name, monkeypatch):
+    """The `argparse.ArgumentParser` that ``benchmarks.<name>.main`` builds."""
+
     def capture(self, args=None, namespace=None):
         raise _ParsedError(self)
 
     module = importlib.import_module(f"benchmarks.{name}")
-    monkeypatch.setattr(argparse.ArgumentParser, "parse_args", capture)
-    with pytest.raises(_ParsedError) as parsed:
-        module.main([])
+    with monkeypatch.context() as patch:
+        patch.setattr(argparse.ArgumentParser, "parse_args", capture)
+        with pytest.raises(_ParsedError) as parsed:
+            module.main([])
+    return parsed.value.parser
+
+
+def _options(parser):
+    return {option: action for action in parser._actions for option in action.option_strings}
+
+
+@pytest.mark.parametrize("name", SCRIPTS)
+def test_every_cli_option_has_help(name, monkeypatch):
     silent = [
         action.option_strings[-1]
-        for action in parsed.value.parser._actions
+        for action in _parser(name, monkeypatch)._actions
         if action.option_strings and not action.help
     ]
     assert not silent, f"benchmarks.{name}: options without --help text: {silent}"
+
+
+#: The spelling every script shares: option -> metavar.  Several values are
+#: ``--level L [L ...]`` / ``--backend NAME [NAME ...]``, never a plural option name.
+SHARED = {"--level": "L", "--out": "FILE", "--backend": "NAME", "--workers": "N", "--threads": "N"}
+#: The options that take several mesh levels or backends: the scripts run each in turn.
+SEVERAL = {
+    ("dfg", "--level"),
+    ("dfg_periodic", "--level"),
+    ("linsolve", "--level"),
+    ("linsolve", "--krylov-level"),
+    ("scaling", "--level"),
+    ("study", "--level"),
+    ("mac", "--backend"),
+}
+
+
+@pytest.mark.parametrize("name", [n for n in SCRIPTS if n != "report"])
+def test_shared_options_are_spelled_alike(name, monkeypatch):
+    options = _options(_parser(name, monkeypatch))
+    assert "--out" in options, f"benchmarks.{name} writes its result without --out"
+    plural = [o for o in options if re.search(r"(level|backend)s$", o)]
+    assert not plural, f"benchmarks.{name}: plural options {plural} (take several values)"
+    for option, action in options.items():
+        base = "--level" if option.endswith("-level") else option
+        if base not in SHARED:
+            continue
+        assert action.metavar == SHARED[base], f"benchmarks.{name} {option}: {action.metavar}"
+        several = (name, option) in SEVERAL
+        assert action.nargs == ("+" if several else None), f"benchmarks.{name} {option}"
+
+
+@pytest.mark.parametrize("name", ["hinf", "study", "table1"])
+def test_workers_must_be_positive(name, tmp_path, capsys):
+    module = importlib.import_module(f"benchmarks.{name}")
+    # no cases: a run that accepted the 0 would end at once
+    cases = ["--cases", ""] if name == "hinf" else []
+    with pytest.raises(SystemExit) as stop:
+        module.main(["--workers", "0", *cases, "--out", str(tmp_path / "out.json")])
+    assert stop.value.code == 2
+    assert "--workers takes an integer >= 1, got '0'" in capsys.readouterr().err
+
+
+def _commands(text):
+    """``(script, options)`` of every ``python -m benchmarks.X ...`` in code of a page."""
+    blocks = re.findall(r"^```\w*\n(.*?)^```", text, flags=re.MULTILINE | re.DOTALL)
+    prose = re.sub(r"^```\w*\n.*?^```", "", text, flags=re.MULTILINE | re.DOTALL)
+    spans = [line for block in blocks for line in block.splitlines()]
+    spans += re.findall(r"`([^`]+)`", prose)
+    for span in spans:
+        for script, rest in re.findall(r"python\s+-m\s+benchmarks\.(\w+)([^#]*)", span):
+            yield script, re.findall(r"(?<![\w-])--?[A-Za-z][\w-]*", rest)
+
+
+def test_docs_command_lines_use_the_scripts_options(monkeypatch):
+    known = {name: set(_options(_parser(name, monkeypatch))) for name in SCRIPTS}
+    unknown = [
+        (path.name, script, option)
+        for path in [README, *PAGES]
+        for script, options in _commands(path.read_text())
+        for option in options
+        if option not in known.get(script, ())
+    ]
+    commands = sum(len(list(_commands(p.read_text()))) for p in [README, *PAGES])
+    assert commands > 10, f"only {commands} benchmark command lines found in the docs"
+    assert not unknown, f"docs command lines with options the scripts do not take: {unknown}"
 
 
 @pytest.mark.slow

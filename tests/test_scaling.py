@@ -63,7 +63,7 @@ def test_exponents_are_fitted_per_stage():
 @pytest.mark.slow
 def test_level0_study_writes_json_and_png_and_a_rerun_keeps_it(tmp_path):
     out = tmp_path / "scaling.json"
-    argv = ["--levels", "0", "--out", str(out), "--tol", "1e-8"]
+    argv = ["--level", "0", "--out", str(out), "--tol", "1e-8"]
     scaling.main(argv)
     data = json.loads(out.read_text())
     (level,) = data["levels"]
