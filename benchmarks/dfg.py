@@ -78,9 +78,16 @@ def main(argv=None):
         help="2D-1: steady, Re = 20; 2D-2: periodic, Re = 100 (benchmarks.dfg_periodic)",
     )
     parser.add_argument(
-        "--level", type=int, nargs="+", default=[fem.DEFAULT_LEVEL], help="mesh levels"
+        "--level",
+        type=int,
+        nargs="+",
+        default=[fem.DEFAULT_LEVEL],
+        metavar="L",
+        help="mesh levels",
     )
-    parser.add_argument("--out", default="results/dfg.json", help="JSON result file")
+    parser.add_argument(
+        "--out", default="results/dfg.json", metavar="FILE", help="JSON result file"
+    )
     parser.add_argument("--cache", action="store_true", help="use the on-disk caches")
     parser.add_argument("--picard-steps", type=int, default=3, help="Picard steps before Newton")
     add_threads_argument(parser)

@@ -137,7 +137,9 @@ def plot(runs, path, *, title):
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--level", type=int, default=fem.DEFAULT_LEVEL, help="mesh level")
+    parser.add_argument(
+        "--level", type=int, default=fem.DEFAULT_LEVEL, metavar="L", help="mesh level"
+    )
     parser.add_argument("--T", type=float, default=6.0, help="time horizon")
     parser.add_argument("--dt", type=float, default=0.005, help="time step")
     parser.add_argument("--controller", type=parse_controller, default=8, help="'l=8' or 'none'")
@@ -166,7 +168,9 @@ def main(argv=None):
         "--time-steps", type=int, default=40, help="steps of each scheme timed (0: none)"
     )
     parser.add_argument("--png", default="results/figure2.png", help="figure file")
-    parser.add_argument("--out", default="results/figure2.json", help="JSON result file")
+    parser.add_argument(
+        "--out", default="results/figure2.json", metavar="FILE", help="JSON result file"
+    )
     add_threads_argument(parser)
     args = parser.parse_args(argv)
     if not 1 < args.gamma_factor < np.inf:
