@@ -4,7 +4,7 @@
 steady state (Stokes, Picard, Newton), the drag and lift coefficients and the pressure
 difference, prints them with their errors against the reference values of John &
 Matthies (2001) and writes them as JSON.  Several ``--level`` values give a
-convergence table (JSON ``{"rows": [...]}``).  Everything is computed afresh unless
+convergence table (JSON ``{"case": "2D-1", "rows": [...]}``).  Everything is computed afresh unless
 ``--cache`` is given, so the timings are honest.
 """
 
@@ -119,7 +119,8 @@ def main(argv=None):
         print("timings (s, last level): " + ", ".join(f"{k} {v:.2f}" for k, v in t.items()))
         out = Path(args.out)
         out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(json.dumps(rows[0] if len(rows) == 1 else {"rows": rows}, indent=2))
+        result = rows[0] if len(rows) == 1 else {"case": args.case, "rows": rows}
+        out.write_text(json.dumps(result, indent=2))
         print(f"wrote {out}")
 
 

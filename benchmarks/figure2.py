@@ -12,7 +12,8 @@ plots the output deviations over time (x components blue, y components red; uppe
 panel uncontrolled, lower panel controlled).  It also times the paper's semi-explicit
 trapezoidal rule for ``--time-steps`` steps beside the constant-matrix scheme.
 
-Writes ``--png`` and the JSON summary ``--out``.  Both runs checkpoint under the cache
+Writes ``--png`` and the JSON summary ``--out`` (which names the figure relative to its
+own directory).  Both runs checkpoint under the cache
 directory, so an interrupted run resumes.  BLAS runs with ``--threads`` threads (default 1).
 """
 
@@ -22,6 +23,7 @@ import argparse
 import hashlib
 import json
 import logging
+import os
 import time
 from pathlib import Path
 
@@ -98,12 +100,20 @@ def cached_controller(model, states, ell, *, gamma_factor=1.05, order=None, tol=
     return K, info
 
 
-def _summary(run):
+def _summary(run, T):
+    """Return a run's output deviations, largest control and timings.
+
+    ``abs_dy_at_times`` holds ``[t, max_j |dy_j(t)|]`` at t = 0, T/10, ..., T (as far
+    as a run that blew up got).
+    """
     dy = np.abs(run.dy).max(axis=1)
+    steps = np.rint(np.linspace(0.0, T, 11) / run.dt).astype(int)
+    steps = steps[steps < len(dy)]  # a run that blew up ends early
     return {
         "max_abs_dy": float(dy.max()),
         "final_abs_dy": float(dy[-1]),
         "initial_abs_dy": float(dy[0]),
+        "abs_dy_at_times": [[float(run.t[k]), float(dy[k])] for k in steps],
         "max_abs_u": float(np.abs(run.u).max(initial=0.0)),
         "seconds_per_step": run.seconds["per_step"],
         "cpu_seconds_per_step": run.seconds["per_step_cpu"],
@@ -219,7 +229,7 @@ def main(argv=None):
         runs["uncontrolled" + ("" if blew_up is None else f" (blew up at t = {blew_up:.2f})")] = (
             run
         )
-        summary["uncontrolled"] = {**_summary(run), "blew_up": blew_up}
+        summary["uncontrolled"] = {**_summary(run, args.T), "blew_up": blew_up}
         print(f"  {summary['uncontrolled']}", flush=True)
 
         info = None
@@ -252,7 +262,7 @@ def main(argv=None):
                 print(f"  {err}", flush=True)
             label = f"controlled, K_{args.controller}"
             runs[label + ("" if blew_up is None else f" (blew up at t = {blew_up:.2f})")] = run
-            summary["controlled"] = {**_summary(run), "blew_up": blew_up}
+            summary["controlled"] = {**_summary(run, args.T), "blew_up": blew_up}
             print(f"  {summary['controlled']}", flush=True)
         else:
             summary["controlled"] = None
@@ -308,10 +318,11 @@ def main(argv=None):
             "perturbation": args.size,
             "relinearize_tol": tol,
             "controller": info,
-            "png": str(png),
         }
         out = Path(args.out)
         out.parent.mkdir(parents=True, exist_ok=True)
+        # relative to the JSON file, so a recorded result names no directory of this machine
+        result["png"] = os.path.relpath(png.resolve(), out.parent.resolve())
         out.write_text(json.dumps(result, indent=2))
         print(f"wrote {png} and {out}")
 

@@ -15,7 +15,12 @@ of the file's kind, which is read from the file's keys:
 - ``benchmarks.mac --out`` (``cells``, ``runs``): per backend the method the shifted
   solves ended on, RADI steps, rank, factorizations, CPU seconds and residual;
 - ``benchmarks.hinf --out`` (``cases``, ``settings``): per case the H-inf norm, its peak
-  frequency, factorizations and seconds with and without the global stability test.
+  frequency, factorizations and seconds with and without the global stability test;
+- ``benchmarks.dfg --out`` with several levels (``case``, ``rows``): per level the
+  unknowns and the relative errors of c_D, c_L and delta_p against the reference;
+- ``benchmarks.figure2 --out`` (``uncontrolled``, ``controlled``, ``timing``): the
+  controller, the largest output deviation at eleven times without and with it, and the
+  seconds per step of each scheme (three tables).
 
 ``python -m benchmarks.report`` rewrites every block of every page; ``--check`` writes
 nothing, prints each block that differs from its file (with a diff) and exits with
@@ -36,9 +41,19 @@ import re
 import sys
 from pathlib import Path
 
+import fem
 from benchmarks.table1 import markdown as table1_markdown
 
-__all__ = ["ReportError", "hinf_table", "mac_table", "render", "table1_table", "update"]
+__all__ = [
+    "ReportError",
+    "dfg_table",
+    "figure2_table",
+    "hinf_table",
+    "mac_table",
+    "render",
+    "table1_table",
+    "update",
+]
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
@@ -106,11 +121,98 @@ def hinf_table(result):
     return "\n".join(lines)
 
 
+def _exponent(value):
+    """Two digits and a bare exponent, the errors' style: -1.6e-4, 3.2e-2."""
+    mantissa, exponent = f"{value:.1e}".split("e")
+    return f"{mantissa}e{int(exponent)}"
+
+
+def dfg_table(result):
+    """One row per level of a ``benchmarks.dfg`` result (``{"case": ..., "rows": [...]}``)."""
+    lines = [
+        "| level | n_v | n_p | c_D error | c_L error | delta_p error |",
+        "|---|---|---|---|---|---|",
+    ]
+    for row in result["rows"]:
+        level = f"{row['level']}" + (" (default)" if row["level"] == fem.DEFAULT_LEVEL else "")
+        err = row["rel_err"]
+        lines.append(
+            f"| {level} | {row['n_v']:,} | {row['n_p']:,} | {_exponent(err['c_D'])} "
+            f"| {_exponent(err['c_L'])} | {_exponent(err['delta_p'])} |"
+        )
+    return "\n".join(lines)
+
+
+def _deviations(run, label):
+    """``({t: cell}, header, cell of the maximum)`` of a ``benchmarks.figure2`` run."""
+    cells = {t: _exponent(dy) for t, dy in run["abs_dy_at_times"]}
+    if run["blew_up"] is not None:
+        label += f" (blew up at t = {run['blew_up']:g})"
+    return cells, label, _exponent(run["max_abs_dy"])
+
+
+def _controller_table(K):
+    """The controller row of a ``benchmarks.figure2`` result."""
+    return "\n".join(
+        [
+            "| controller | order | gamma_MG | gamma_opt | gamma | rho(X Y) | design s |",
+            "|---|---|---|---|---|---|---|",
+            f"| K_{K['l']} | {K['order']} | {K['gamma_mg']:.4g} | {K['gamma_opt']:.4g} "
+            f"| {K['gamma']:.4g} = {K['gamma_factor']:g} max(gamma_MG, gamma_opt) "
+            f"| {K['rho_XY']:.3g} | {_seconds(K['seconds'])} |",
+        ]
+    )
+
+
+def _timing_table(timing):
+    """Per scheme the seconds per step of a ``benchmarks.figure2`` result."""
+    lines = [
+        "| scheme | ms/step wall | ms/step CPU | setup s | steps |",
+        "|---|---|---|---|---|",
+    ]
+    for scheme, timed in timing.items():
+        lines.append(
+            f"| {scheme} | {_seconds(1e3 * timed['seconds_per_step'])} "
+            f"| {_seconds(1e3 * timed['cpu_seconds_per_step'])} "
+            f"| {_seconds(timed['setup_seconds'])} | {timed['steps']} |"
+        )
+    return "\n".join(lines)
+
+
+def figure2_table(result):
+    """Tables of a ``benchmarks.figure2`` result (``{"uncontrolled": ..., ...}``).
+
+    The controller (without one, no table), the largest output deviation ``max_j
+    |y_j(t) - (C v_inf)_j|`` at the times the result holds, without and with control,
+    and the seconds per step of each scheme timed (without timings, no table); separated
+    by blank lines.
+    """
+    runs = [_deviations(result["uncontrolled"], "uncontrolled")]
+    tables = []
+    if result["controlled"] is not None:
+        K = result["controller"]
+        runs.append(_deviations(result["controlled"], f"controlled, K_{K['l']}"))
+        tables.append(_controller_table(K))
+    times = sorted({t for cells, _, _ in runs for t in cells})
+    lines = [
+        "| t | " + " | ".join(label for _, label, _ in runs) + " |",
+        "|---" * (len(runs) + 1) + "|",
+    ]
+    lines += [f"| {t:.4g} | " + " | ".join(c.get(t, "") for c, _, _ in runs) + " |" for t in times]
+    lines.append(f"| max over [0, {result['T']:g}] | " + " | ".join(m for *_, m in runs) + " |")
+    tables.append("\n".join(lines))
+    if result["timing"]:
+        tables.append(_timing_table(result["timing"]))
+    return "\n\n".join(tables)
+
+
 #: The keys that identify a recorded file's kind, and its renderer.
 KINDS = (
     ({"rows", "options"}, table1_table),
     ({"cells", "runs"}, mac_table),
     ({"cases", "settings"}, hinf_table),
+    ({"case", "rows"}, dfg_table),
+    ({"uncontrolled", "controlled", "timing"}, figure2_table),
 )
 
 
@@ -148,7 +250,7 @@ def render(name, recorded=RECORDED):
                     "rerun the benchmark that wrote it"
                 ) from err
     raise ReportError(
-        f"table {name!r}: {path} is no result of benchmarks.table1, .mac or .hinf "
+        f"table {name!r}: {path} is no result of benchmarks.table1, .mac, .hinf, .dfg or .figure2 "
         f"(top-level keys {sorted(result) if isinstance(result, dict) else type(result)})"
     )
 

@@ -1,6 +1,7 @@
 """benchmarks.report: the docs' tables of recorded runs are what the recorded JSON gives."""
 
 import json
+import re
 import shutil
 import subprocess
 import sys
@@ -124,3 +125,133 @@ def test_table1_norm_bars_do_not_split_cells():
     header = report.render("table1_level2").splitlines()[0]
     assert "‖Delta_l‖" in header
     assert header.count("|") == 9, header
+
+
+def test_dfg_table_changed_digit_fails_the_check(docs, capsys):
+    page = docs / "model.md"
+    text = page.read_text()
+    row = "| 2 (default) | 19,452 | 2,595 | -2.6e-5 | -6.6e-4 | -3.2e-4 |"
+    assert text.count(row) == 1
+    page.write_text(text.replace(row, row.replace("-6.6e-4", "-6.5e-4")))
+    with pytest.raises(SystemExit) as failed:
+        report.main(["--check", "--docs", str(docs)])
+    assert failed.value.code == 1
+    out = capsys.readouterr().out
+    assert "model.md" in out and "table dfg_2d1 differs" in out, out
+
+
+def test_dfg_result_of_several_levels_renders(tmp_path, capsys):
+    from benchmarks import dfg
+
+    dfg.main(["--case", "2D-1", "--level", "0", "0", "--out", str(tmp_path / "dfg_x.json")])
+    rows = report.render("dfg_x", tmp_path).splitlines()
+    assert rows[0] == "| level | n_v | n_p | c_D error | c_L error | delta_p error |"
+    assert len(rows) == 4 and rows[2] == rows[3], rows
+    assert rows[2].startswith("| 0 | 4,966 | 704 | -1.6e-4 |"), rows
+
+
+def test_exponents_are_written_bare():
+    result = {
+        "case": "2D-1",
+        "rows": [
+            {
+                "level": 2,
+                "n_v": 19452,
+                "n_p": 2595,
+                "rel_err": {"c_D": -2.56e-5, "c_L": 0.0317, "delta_p": 1.04},
+            }
+        ],
+    }
+    assert report.dfg_table(result).splitlines()[-1] == (
+        "| 2 (default) | 19,452 | 2,595 | -2.6e-5 | 3.2e-2 | 1.0e0 |"
+    )
+
+
+def test_recorded_files_name_no_machine_path():
+    for path in report.RECORDED.glob("*.json"):
+        hits = re.findall(r'"(/(?:tmp|work|root|home|Users|mnt)/[^"]*)"', path.read_text())
+        assert not hits, f"{path.name} names paths of the machine that wrote it: {hits}"
+
+
+def test_figure2_names_its_figure_relative_to_the_json(tmp_path, monkeypatch):
+    from benchmarks import figure2
+
+    monkeypatch.setenv("WAKECONTROL_CACHE", str(tmp_path / "cache"))
+    out, png = tmp_path / "run" / "f.json", tmp_path / "run" / "figures" / "f.png"
+    figure2.main(
+        [
+            "--level",
+            "0",
+            "--T",
+            "0.05",
+            "--controller",
+            "none",
+            "--time-steps",
+            "0",
+            "--out",
+            str(out),
+            "--png",
+            str(png),
+        ]
+    )
+    result = json.loads(out.read_text())
+    assert result["png"] == "figures/f.png"
+    assert png.is_file()
+    assert [t for t, _ in result["uncontrolled"]["abs_dy_at_times"]] == pytest.approx(
+        [0.005 * k for k in range(11)]
+    )
+
+
+def _figure2_run(dy_at_times, blew_up=None):
+    return {
+        "abs_dy_at_times": dy_at_times,
+        "max_abs_dy": max(dy for _, dy in dy_at_times),
+        "blew_up": blew_up,
+    }
+
+
+def test_figure2_table_of_a_run_that_blew_up():
+    result = {
+        "uncontrolled": _figure2_run([[0.0, 1.8e-6], [1.0, 0.3], [2.0, 0.2]]),
+        "controlled": _figure2_run([[0.0, 1.8e-6], [1.0, 4.0]], blew_up=1.5),
+        "controller": {
+            "l": 8,
+            "order": 88,
+            "gamma_mg": 7.5,
+            "gamma_opt": 7.25,
+            "gamma": 7.875,
+            "gamma_factor": 1.05,
+            "rho_XY": 27.6,
+            "seconds": 250.4,
+        },
+        "timing": {},
+        "T": 2.0,
+    }
+    controller, deviations = report.figure2_table(result).split("\n\n")
+    assert controller.splitlines()[-1] == (
+        "| K_8 | 88 | 7.5 | 7.25 | 7.875 = 1.05 max(gamma_MG, gamma_opt) | 27.6 | 250 |"
+    )
+    assert deviations.splitlines() == [
+        "| t | uncontrolled | controlled, K_8 (blew up at t = 1.5) |",
+        "|---|---|---|",
+        "| 0 | 1.8e-6 | 1.8e-6 |",
+        "| 1 | 3.0e-1 | 4.0e0 |",
+        "| 2 | 2.0e-1 |  |",
+        "| max over [0, 2] | 3.0e-1 | 4.0e0 |",
+    ]
+
+
+def test_figure2_table_without_controller_has_one_column():
+    result = {
+        "uncontrolled": _figure2_run([[0.0, 1.8e-6]]),
+        "controlled": None,
+        "controller": None,
+        "timing": {},
+        "T": 0.0,
+    }
+    assert report.figure2_table(result).splitlines() == [
+        "| t | uncontrolled |",
+        "|---|---|",
+        "| 0 | 1.8e-6 |",
+        "| max over [0, 0] | 1.8e-6 |",
+    ]
