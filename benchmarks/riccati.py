@@ -41,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-import fem
+from benchmarks._flow import add_flow_arguments, flow_parameters
 from benchmarks._threads import add_threads_argument, limit_threads
 from fem.cache import check_writable
 from lowrank import (
@@ -155,10 +155,7 @@ def main(argv=None):
     parser.add_argument(
         "--level", type=int, default=2, metavar="L", help="mesh level (--model cylinder)"
     )
-    parser.add_argument("--re", type=float, default=100.0, help="Reynolds number by inflow peak")
-    parser.add_argument(
-        "--u-max", type=float, default=1.0, help="inflow peak velocity (--model cylinder)"
-    )
+    add_flow_arguments(parser, u_max_help="inflow peak velocity (--model cylinder)")
     parser.add_argument("--tol", type=float, default=1e-10, help="control equations")
     parser.add_argument(
         "--filter-tol",
@@ -195,12 +192,7 @@ def main(argv=None):
             f"--u-max {args.u_max}: the FEniCS model's inflow peak is fixed at 1; give the "
             "flow by --re, or use --model cylinder"
         )
-    if not 0 < args.u_max < float("inf"):  # from_reynolds would blame the viscosity
-        parser.error(f"--u-max must be a positive finite velocity, got {args.u_max}")
-    try:
-        params = fem.FlowParameters.from_reynolds(args.re, reference="peak", U_max=args.u_max)
-    except ValueError as err:
-        parser.error(f"--re {args.re} / --u-max {args.u_max}: {err}")
+    params = flow_parameters(parser, args)
     out = args.out or Path("results") / f"riccati_{args.model}.json"
     try:
         check_writable(out.parent)

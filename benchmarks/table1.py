@@ -45,6 +45,7 @@ from pathlib import Path
 import numpy as np
 
 import fem
+from benchmarks._flow import add_flow_arguments, flow_parameters
 from benchmarks._threads import (
     add_threads_argument,
     limit_threads,
@@ -280,8 +281,7 @@ def main(argv=None):
     parser.add_argument(
         "--ells", type=int, nargs="+", default=[3, 5, 6, 7, 8, 10], help="Picard iterates l (rows)"
     )
-    parser.add_argument("--re", type=float, default=100.0, help="Reynolds number by inflow peak")
-    parser.add_argument("--u-max", type=float, default=1.0, help="inflow peak velocity")
+    add_flow_arguments(parser)
     parser.add_argument(
         "--out",
         type=Path,
@@ -308,12 +308,7 @@ def main(argv=None):
     _configure_logging()
     if args.gamma_factor <= 1:
         parser.error("--gamma-factor must be larger than 1")
-    if not 0 < args.u_max < float("inf"):  # from_reynolds would blame the viscosity
-        parser.error(f"--u-max must be a positive finite velocity, got {args.u_max}")
-    try:
-        params = fem.FlowParameters.from_reynolds(args.re, reference="peak", U_max=args.u_max)
-    except ValueError as err:
-        parser.error(f"--re {args.re} / --u-max {args.u_max}: {err}")
+    params = flow_parameters(parser, args)
     try:
         check_writable(args.out.parent)
     except (OSError, ValueError) as err:

@@ -5,7 +5,7 @@ Dirichlet unknowns (inflow, channel walls, cylinder outside the slits) are elimi
 the state is the vector of inner velocity unknowns, ordered as scikit-fem numbers the
 vector P2 dofs, with the Dirichlet values (the parabolic inflow) added back by
 :meth:`CylinderWake.full_velocity`.  On the control slits the Dirichlet control
-:math:`v = g_k u_k` is replaced by the Robin term (DESIGN.md section 6)
+:math:`v = g_k u_k` is replaced by the Robin term ((15d) of Benner & Heiland)
 
 .. math:: \frac{1}{\varepsilon} \int_{\Gamma_k} (g_k u_k - v)\cdot w\,ds,
 

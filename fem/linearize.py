@@ -7,8 +7,8 @@ About a velocity ``v`` (inner unknowns, Dirichlet values added) the linearized f
 with :math:`A(v) w = -[\nu (\nabla w, \nabla \cdot) + ((x\cdot\nabla) w, \cdot)
 + ((w\cdot\nabla) x, \cdot) + \varepsilon^{-1} R w]` on the inner unknowns
 (``x`` the lifted ``v``, ``R`` the slit boundary mass), so the pressure enters as
-``+J^T p`` (DESIGN.md sections 3 and 6).  :meth:`LinearSystem.pencil` hands the system
-to :mod:`lowrank` as a :class:`lowrank.pencils.SaddlePointPencil`.
+``+J^T p`` (the index-2 system (9) of Benner & Heiland).  :meth:`LinearSystem.pencil`
+hands the system to :mod:`lowrank` as a :class:`lowrank.pencils.SaddlePointPencil`.
 """
 
 from __future__ import annotations

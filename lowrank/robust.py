@@ -1,6 +1,6 @@
 r"""Robust control: LQG and normalized H-infinity Riccati pairs, gamma, central controllers.
 
-The equations (DESIGN.md sections 3 and 4; (4), (5), (11), (12) of Benner & Heiland),
+The equations ((4), (5), (11), (12) of Benner & Heiland),
 on ``ker J`` for saddle-point pencils, with ``beta = 1 - gamma^{-2}`` (``beta = 1``, i.e.
 ``gamma = inf``, is the LQG pair):
 
@@ -661,13 +661,13 @@ def central_controller(pencil, B, C, pair, *, order=None, threshold=1e-10):
     r"""Central H-inf controller of the normalized pair, reduced by balanced truncation.
 
     On the balanced reduced plant (``X_r = Y_r = S_k``, see `_balanced_plant`), with
-    ``Z = (I - gamma^{-2} Y X)^{-1}`` (DESIGN.md section 4; McFarlane & Glover 1990):
+    ``Z = (I - gamma^{-2} Y X)^{-1}`` (McFarlane & Glover 1990):
 
     .. math:: A_K = A - \beta Y C^T C - B B^T X Z, \quad B_K = \beta Y C^T, \quad
               C_K = -B^T X Z,
 
     the observer form ``A_K = A - B_K C + B C_K`` with the gain ``L = beta Y C^T`` of the
-    factors (14).  DESIGN.md writes ``B_K = Y C^T``; that controller is no observer
+    factors (14).  With ``B_K = Y C^T`` instead the controller is no observer
     (``y`` enters scaled by ``1/beta`` against ``L C x_K``) and misses the claimed
     margin ``1/gamma`` on dense test plants (0.338 for 1/gamma = 0.355), while this one
     attains it (`tests/test_robust.py`).

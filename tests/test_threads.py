@@ -168,7 +168,7 @@ def test_every_script_has_the_threads_option(capsys):
         path.stem
         for path in Path(benchmarks.__file__).parent.glob("*.py")
         # models generates matrices for the others; report renders docs from JSON
-        if path.stem not in ("__init__", "_threads", "models", "report")
+        if not path.stem.startswith("_") and path.stem not in ("models", "report")
     }
     assert scripts == set(SCRIPTS)
     for name in SCRIPTS:
