@@ -445,22 +445,32 @@ def steady_state(
         model, nu, v, p, tol=tol, maxiter=newton_maxiter, residuals=residuals, solver=solver
     )
     if converged:
-        return SteadyState(
-            nu=nu,
-            v=v_new,
-            p=p_new,
-            residuals=tuple(residuals),
-            picard_steps=picard,
-            newton_steps=newton,
-            seconds=time.perf_counter() - start,
-        )
-    if not continuation:
+        v, p = v_new, p_new
+    elif not continuation:
         raise RuntimeError(
             f"steady state at nu={nu} not found: relative residual {residuals[-1]:.3e} > "
             f"{tol:.1e} after {picard} Picard and {newton} Newton steps (try "
             "continuation=True or a start v0 closer to the solution)"
         )
-    # Continuation in log(nu) from the file's steady state.
+    else:
+        v, p, newton = _continuation(model, nu, tol, residuals, newton, solver)
+    return SteadyState(
+        nu=nu,
+        v=v,
+        p=p,
+        residuals=tuple(residuals),
+        picard_steps=picard,
+        newton_steps=newton,
+        seconds=time.perf_counter() - start,
+    )
+
+
+def _continuation(model, nu, tol, residuals, newton, solver):
+    """Newton steps along ``nu`` down from the file's steady state; ``(v, p, newton)``.
+
+    The residual of each viscosity reached is appended to ``residuals``; ``newton``
+    counts the Newton steps so far.
+    """
     logger.info("Newton at nu=%g failed; continuation from nu = %g", nu, FILE_VISCOSITY)
     cur_nu, v, p = FILE_VISCOSITY, model.v_ss_nse.copy(), model.p_ss_nse.copy()
     ratio = 0.5
@@ -483,15 +493,7 @@ def steady_state(
                     f"nu={cur_nu:.6g} (the steady branch turns there: fold)"
                 )
         logger.info("continuation: nu=%g reached, next ratio %.4f", cur_nu, ratio)
-    return SteadyState(
-        nu=nu,
-        v=v,
-        p=p,
-        residuals=tuple(residuals),
-        picard_steps=picard,
-        newton_steps=newton,
-        seconds=time.perf_counter() - start,
-    )
+    return v, p, newton
 
 
 def oseen_matrix(model, v, nu):
