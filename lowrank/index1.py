@@ -52,6 +52,7 @@ from .pencils import (
     _check_block,
     _check_matrix,
     _check_shift,
+    _identity,
     _square_size,
     digest,
 )
@@ -70,6 +71,10 @@ class Index1Pencil(_CachedSolves):
 
     The ODE on the differential states ``x1`` (see the module docstring), of size
     ``n = n1``; the Schur complement is applied and solved with, never formed.
+
+    The matrices are read-only: build a new pencil to change them (the blocks are the
+    pencil's own CSR copies with ``writeable=False`` arrays, as for
+    `lowrank.pencils.SparsePencil`).
 
     Parameters
     ----------
@@ -117,9 +122,7 @@ class Index1Pencil(_CachedSolves):
         if n2 == 0:
             raise ValueError("A22 is empty: a system without algebraic states is a SparsePencil")
         self.n, self.n2 = n1, n2
-        self.E11 = (
-            sp.identity(n1, format="csr") if E11 is None else _check_matrix("E11", E11, (n1, n1))
-        )
+        self.E11 = _identity(n1) if E11 is None else _check_matrix("E11", E11, (n1, n1))
         self.A11 = _check_matrix("A11", A11, (n1, n1))
         self.A12 = _check_matrix("A12", A12, (n1, n2))
         self.A21 = _check_matrix("A21", A21, (n2, n1))

@@ -563,8 +563,9 @@ class ShiftedSolver:
     PARDISO configuration falls back to SuperLU.  The solver moves on when a
     factorization in our order perturbs pivots (the order does not suit the values)
     or a solve fails its check; once a later stage solves where the earlier ones
-    failed, it is kept for all later shifts (logged once).  If every stage fails, the
-    solver stays where it was and raises.
+    failed, it is kept for all later shifts (logged once at INFO: the result is that of a
+    solve that passed its check).  If every stage fails, the solver stays where it was
+    and raises.
 
     Parameters
     ----------
@@ -687,7 +688,7 @@ class ShiftedSolver:
             try:
                 result = attempt()
             except np.linalg.LinAlgError as err:
-                failures.append(f"{self.method}: {err}")
+                failures.append(f"{self.method} ({err})")
                 if self._stage + 1 == len(self._stages):
                     self._stage = start
                     if len(failures) == 1:
@@ -696,8 +697,10 @@ class ShiftedSolver:
                 self._stage += 1
                 continue
             if self._stage != start:
-                logger.warning(
-                    "shift %s: %s; solving with %s from now on",
+                # the stage that solved passed the solve check: the result is right
+                logger.info(
+                    "shift %s: set aside %s; solved with %s, kept for later shifts. The "
+                    "results are unaffected: every solve is checked and refined",
                     shift,
                     "; ".join(failures),
                     self.method,

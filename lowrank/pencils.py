@@ -24,7 +24,7 @@ from __future__ import annotations
 import hashlib
 from collections.abc import Callable
 from functools import cached_property
-from typing import Protocol, runtime_checkable
+from typing import Protocol, TypeVar, runtime_checkable
 
 import numpy as np
 import numpy.typing as npt
@@ -42,6 +42,8 @@ from .linsolve import (
 )
 
 __all__ = ["Pencil", "SparsePencil", "SaddlePointPencil", "LowRankUpdate", "fingerprint"]
+
+_Stored = TypeVar("_Stored", sp.csr_matrix, np.ndarray)
 
 
 @runtime_checkable
@@ -143,7 +145,27 @@ def fingerprint(pencil: Pencil) -> str:
     )
 
 
+def read_only(M: _Stored) -> _Stored:
+    """Return M after making its stored arrays read-only, so in-place changes raise.
+
+    A pencil's fingerprint and factorizations describe the matrices it was built with:
+    the pencils keep them so (their own copies, see `_check_matrix`).  For a CSR matrix
+    that is ``data``, ``indices`` and ``indptr``, in canonical format (sorted, no
+    duplicates), so that SciPy's in-place ``sort_indices`` and ``sum_duplicates`` have
+    nothing to do on it; for an ndarray the array itself.
+    """
+    if sp.issparse(M):
+        M.sum_duplicates()
+        arrays = (M.data, M.indices, M.indptr)
+    else:
+        arrays = (M,)
+    for array in arrays:
+        array.flags.writeable = False
+    return M
+
+
 def _check_matrix(name: str, M: SparseMatrix, shape: tuple[int, int]) -> sp.csr_matrix:
+    """Return a read-only CSR copy of M (float) after checking its shape and entries."""
     if not sp.issparse(M):
         raise TypeError(f"{name} must be a scipy.sparse matrix, got {type(M).__name__}")
     if M.shape != shape:
@@ -152,7 +174,12 @@ def _check_matrix(name: str, M: SparseMatrix, shape: tuple[int, int]) -> sp.csr_
         raise ValueError(f"{name} must be real, got dtype {M.dtype}")
     if not np.all(np.isfinite(M.data)):
         raise ValueError(f"{name} has non-finite entries")
-    return sp.csr_matrix(M, dtype=float, copy=True)
+    return read_only(sp.csr_matrix(M, dtype=float, copy=True))
+
+
+def _identity(n: int) -> sp.csr_matrix:
+    """Return the read-only (n, n) CSR identity, the mass matrix given as None."""
+    return read_only(sp.identity(n, format="csr"))
 
 
 def _check_block(X: npt.ArrayLike, n: int, what: str = "X") -> Block:
@@ -305,6 +332,11 @@ class _MatrixPencil(_CachedSolves):
 class SparsePencil(_MatrixPencil):
     """ODE-type pencil ``E x' = A x``.
 
+    The matrices are read-only: build a new pencil to change them.  ``A`` and ``E`` are
+    the pencil's own CSR copies of the arguments with ``writeable=False`` arrays, so an
+    in-place change raises instead of leaving `fingerprint` and the factorizations
+    describing other matrices.
+
     Parameters
     ----------
     E : (n, n) sparse matrix or None
@@ -334,7 +366,7 @@ class SparsePencil(_MatrixPencil):
         n = _square_size(A)
         self.n = n
         self.A = _check_matrix("A", A, (n, n))
-        self.E = sp.identity(n, format="csr") if E is None else _check_matrix("E", E, (n, n))
+        self.E = _identity(n) if E is None else _check_matrix("E", E, (n, n))
         self.dtype = np.dtype(np.float64)
         self.backend = get_backend(backend)
         self._solver = shifted_solver(self.A, self.E, backend=self.backend, cache_size=cache_size)
@@ -363,6 +395,10 @@ class SaddlePointPencil(_MatrixPencil):
     and return ``V``, which lies in ``ker J``.  The Leray projector
     ``Pi = I - E^{-1} J^T (J E^{-1} J^T)^{-1} J`` is never formed: ``Pi^T X = E W`` and
     ``Pi X = W'`` with ``[[E, J^T], [J, 0]] [W; *] = [X; 0]`` and ``[E X; 0]``.
+
+    The matrices are read-only: build a new pencil to change them (``A``, ``E`` and
+    ``J`` are the pencil's own CSR copies with ``writeable=False`` arrays, as for
+    `SparsePencil`).
 
     Parameters
     ----------
@@ -459,6 +495,9 @@ class LowRankUpdate:
     with ``M = A + shift E`` (bordered for saddle-point parents), so a rank-r update costs
     r extra solves per shift, cached with the small capacitance matrix.
 
+    The matrices are read-only: build a new pencil to change them (``U`` and ``V`` are
+    the pencil's own float copies with ``writeable=False``; the parent keeps its own).
+
     Parameters
     ----------
     pencil : Pencil
@@ -469,8 +508,10 @@ class LowRankUpdate:
     def __init__(self, pencil: Pencil, U: npt.ArrayLike, V: npt.ArrayLike) -> None:
         self.parent = pencil
         self.n = pencil.n
-        self.U = np.array(_check_block(U, self.n, "U"), dtype=float, ndmin=2).reshape(self.n, -1)
-        self.V = np.array(_check_block(V, self.n, "V"), dtype=float, ndmin=2).reshape(self.n, -1)
+        self.U, self.V = (
+            read_only(np.array(_check_block(F, self.n, name), dtype=float).reshape(self.n, -1))
+            for name, F in (("U", U), ("V", V))
+        )
         if self.U.shape != self.V.shape:
             raise ValueError(f"U {self.U.shape} and V {self.V.shape} must have equal shapes")
         self.dtype = np.dtype(np.float64)

@@ -133,6 +133,9 @@ class SecondOrderPencil(_CachedSolves):
     ``n = 2 n_x``; shifted solves factorize the ``n_x x n_x`` matrix
     ``Q(s) = s^2 M - s D + K``, products are blockwise, nothing of size ``2 n_x`` is formed.
 
+    The matrices are read-only: build a new pencil to change them (``M``, ``D`` and
+    ``K`` have ``writeable=False`` arrays, as for `lowrank.pencils.SparsePencil`).
+
     Parameters
     ----------
     M : (n_x, n_x) sparse matrix
@@ -156,7 +159,7 @@ class SecondOrderPencil(_CachedSolves):
     n_x : int
         Number of positions.
     M, D, K : (n_x, n_x) CSR matrices
-        Copies of the matrices (``D`` zero for None).
+        Read-only copies of the matrices (``D`` zero for None).
     backend : backend object
         The backend the solves use (``backend`` resolved by
         :func:`lowrank.linsolve.get_backend`).
@@ -180,7 +183,7 @@ class SecondOrderPencil(_CachedSolves):
         n_x = _square_size(M, "M")
         self.n_x, self.n = n_x, 2 * n_x
         self.M = _check_matrix("M", M, (n_x, n_x))
-        self.D = sp.csr_matrix((n_x, n_x)) if D is None else _check_matrix("D", D, (n_x, n_x))
+        self.D = _check_matrix("D", sp.csr_matrix((n_x, n_x)) if D is None else D, (n_x, n_x))
         self.K = _check_matrix("K", K, (n_x, n_x))
         self.dtype = np.dtype(np.float64)
         self.backend = get_direct_backend(

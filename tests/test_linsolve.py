@@ -321,10 +321,11 @@ def test_default_backend_radi_on_mac_stokes():
         solutions[backend] = result, residual
     (ours, res), (superlu, res_superlu) = solutions.values()
     assert res <= 1e-10 and res_superlu <= 1e-10
-    assert ours.iterations == superlu.iterations
-    # the residuals themselves may differ: solves equal to rounding can still pick
-    # different late shifts where two candidates nearly tie (measured: 15 equal shifts,
-    # then -2427 against -582, final residuals 3.1e-11 and 8.7e-11, factors 1.7e-11 apart)
+    # solves equal to rounding can still pick different late shifts where two
+    # candidates nearly tie (measured: 15 equal shifts, then -2427 against -582, final
+    # residuals 3.1e-11 and 8.7e-11; on another BLAS 17 against 18 steps), so the
+    # step counts may differ by one and the factors agree to the tolerance
+    assert abs(ours.iterations - superlu.iterations) <= 1
     Z = np.hstack([ours.Z, superlu.Z])
     signs = np.diag(np.r_[np.ones(ours.Z.shape[1]), -np.ones(superlu.Z.shape[1])])
     assert factored_norm(Z, signs) <= 1e-8 * factored_norm(superlu.Z, np.eye(superlu.Z.shape[1]))
@@ -412,3 +413,30 @@ def test_krylov_augmented_lagrangian_on_the_cylinder_wake():
         ref = direct.solve(shift, x, trans)
         assert np.linalg.norm(V - ref) <= 1e-8 * np.linalg.norm(ref)
     assert max(solver.iterations) <= 40
+
+
+class _Refusing:
+    """A direct backend whose factorizations always fail: ShiftedSolver moves on to SuperLU."""
+
+    name = "refusing"
+    transposes = True
+    orders = False
+
+    def factor(self, K, reuse=None, ordering=None):
+        raise np.linalg.LinAlgError("no factorization here")
+
+
+def test_a_fallback_that_solves_is_logged_as_information(caplog):
+    K0, K1 = _family(3)
+    solver = ShiftedSolver(K0, K1, backend=_Refusing())
+    X = np.random.default_rng(4).standard_normal((N, 2))
+    with caplog.at_level("INFO", logger="lowrank.linsolve"):
+        V = solver.solve(-1 + 2j, X)
+        solver.solve(-3.0, X)
+    np.testing.assert_allclose((K0 + (-1 + 2j) * K1) @ V, X, atol=1e-12)
+    assert solver.method == "superlu"
+    (record,) = caplog.records  # once, when the solver moved on
+    assert record.levelname == "INFO"
+    message = record.getMessage()
+    assert "set aside refusing (no factorization here); solved with superlu" in message
+    assert "results are unaffected: every solve is checked and refined" in message

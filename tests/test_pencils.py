@@ -390,3 +390,60 @@ def test_descriptor_system_rebuilds_the_pencil_with_one_factorization():
     assert copy.pencil is not system.pencil and copy.pencil.cache_size == 1
     assert copy.pencil.fingerprint == system.pencil.fingerprint
     assert rebuild(*args) is copy  # a worker keeps the system of a token
+
+
+def _every_pencil_class():
+    """``{name: (pencil, its stored matrices by attribute)}``, one of each class."""
+    from lowrank import Index1Pencil, SecondOrderPencil
+
+    E, A, J, U, V = _matrices(7)
+    sparse = SparsePencil(E, A)
+    identity = SparsePencil(None, A)
+    saddle = SaddlePointPencil(E, A, J)
+    update = LowRankUpdate(sparse, U, V)
+    n2 = 6
+    A22 = sp.csr_matrix(sp.random(n2, n2, density=0.3, random_state=1) - 4 * sp.identity(n2))
+    A12 = sp.csr_matrix(sp.random(N_V, n2, density=0.1, random_state=2))
+    index1 = Index1Pencil(None, A, A12, A12.T, A22)
+    second = SecondOrderPencil(E, None, E)
+    pencils = {
+        "sparse": (sparse, ("A", "E")),
+        "identity": (identity, ("A", "E")),
+        "saddle": (saddle, ("A", "E", "J")),
+        "update": (update, ("U", "V")),
+        "index1": (index1, ("E11", "A11", "A12", "A21", "A22")),
+        "second_order": (second, ("M", "D", "K")),
+    }
+    return pencils, (E, A, J, U, V)
+
+
+def _stored_arrays(M):
+    return (M.data, M.indices, M.indptr) if sp.issparse(M) else (M,)
+
+
+def test_pencil_matrices_are_read_only():
+    """An in-place change would leave the fingerprint and the factorizations stale."""
+    pencils, inputs = _every_pencil_class()
+    for name, (pencil, attributes) in pencils.items():
+        for attribute in attributes:
+            for array in _stored_arrays(getattr(pencil, attribute)):
+                assert not array.flags.writeable, (name, attribute)
+                with pytest.raises(ValueError, match="read-only"):
+                    array[:1] = 0
+        assert "read-only" in type(pencil).__doc__, name
+    # the pencils hold copies: the caller's matrices stay writeable
+    for M in inputs:
+        assert all(array.flags.writeable for array in _stored_arrays(M))
+
+
+def test_a_tested_pencil_cannot_be_changed_in_place():
+    from lowrank.stability import stability
+
+    E, A, _, _, _ = _matrices(8)
+    pencil = SparsePencil(E, A)
+    before = pencil.fingerprint
+    assert stability(pencil).stable
+    with pytest.raises(ValueError, match="read-only"):
+        pencil.A.data[:] = -pencil.A.data
+    assert pencil.fingerprint == before == SparsePencil(E, A).fingerprint
+    assert stability(SparsePencil(E, -A)).stable is False
