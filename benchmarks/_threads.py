@@ -31,17 +31,30 @@ import os
 from threadpoolctl import threadpool_limits
 
 __all__ = [
+    "WORKERS_PER_CORE",
     "add_threads_argument",
     "check_threads",
+    "cores",
     "limit_threads",
     "limit_worker_threads",
     "positive_int",
+    "worker_count",
 ]
 
 HELP = (
     "BLAS threads (default 1: on 2 shared cores threaded BLAS made the sparse solves 5-50x slower)"
 )
 VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+#: Worker processes a run on this machine takes per core: more only share the cores,
+#: each with its own memory (a Table 1 row holds 3-4 GB at level 2).
+WORKERS_PER_CORE = 2
+
+
+def cores():
+    """Return the number of cores this process may run on (its CPU affinity where known)."""
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 1
 
 
 def check_threads(threads):
@@ -51,13 +64,17 @@ def check_threads(threads):
     return threads
 
 
-def positive_int(option):
+def positive_int(option, most=None, why=None):
     """Return an argparse ``type`` for ``option`` that takes an integer >= 1.
 
     Parameters
     ----------
     option : str
         The option named in the error message, e.g. ``"--workers"``.
+    most : int, optional
+        The largest value taken (no bound if None).
+    why : str, optional
+        The reason for ``most``, in the error message.
     """
 
     def parse(text):
@@ -67,15 +84,42 @@ def positive_int(option):
             value = 0
         if value < 1:
             raise argparse.ArgumentTypeError(f"{option} takes an integer >= 1, got {text!r}")
+        if most is not None and value > most:
+            raise argparse.ArgumentTypeError(
+                f"{option} takes at most {most} ({why}), got {text!r}"
+            )
         return value
 
     return parse
 
 
-def add_threads_argument(parser):
-    """Add ``--threads N`` (default 1) to an `argparse.ArgumentParser`."""
+def worker_count(option):
+    """Return an argparse ``type`` for ``option``, a number of processes on this machine.
+
+    It takes 1 to `WORKERS_PER_CORE` times `cores`.
+    """
+    n = cores()
+    why = f"{WORKERS_PER_CORE} per core of this machine's {n}; more only share the cores"
+    return positive_int(option, WORKERS_PER_CORE * n, why)
+
+
+def add_threads_argument(parser, *, local=True):
+    """Add ``--threads N`` (default 1) to an `argparse.ArgumentParser`.
+
+    Parameters
+    ----------
+    parser : argparse.ArgumentParser
+    local : bool, optional
+        The threads run on this machine: N is at most its `cores`.  False leaves the
+        bound to the caller, for runs on other machines.
+    """
+    most = cores() if local else None
     parser.add_argument(
-        "--threads", type=positive_int("--threads"), default=1, metavar="N", help=HELP
+        "--threads",
+        type=positive_int("--threads", most, "the cores of this machine"),
+        default=1,
+        metavar="N",
+        help=HELP,
     )
 
 

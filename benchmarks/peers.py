@@ -45,9 +45,10 @@ the residual actually reached and the ratios of times and residuals.
 PyM.E.S.S. 1.0 only installs on CPython <= 3.10 with numpy 1.26 and scipy < 1.12: it runs
 in its own venv (``python -m benchmarks.peers --setup`` creates it under
 ``$WAKECONTROL_CACHE/venvs/pymess``) as a subprocess, and the matrices go through .npz
-files.  pyMOR 2026.1 does not conflict with our numpy/scipy and
-is imported in-process (``--setup`` pip-installs it if missing).  A peer that is not
-installed is reported and skipped.  Every solver runs with ``--threads`` BLAS threads
+files; it runs only with ``--pymess``, which names the interpreter it runs.  pyMOR 2026.1
+does not conflict with our numpy/scipy and is imported in-process (``--setup``
+pip-installs it if missing).  A peer that is not installed or not requested is reported
+and skipped.  Every solver runs with ``--threads`` BLAS threads
 (default 1), the PyM.E.S.S. subprocess through the environment variables it inherits.
 """
 
@@ -96,17 +97,26 @@ def cache_dir():
     return Path(os.environ.get("WAKECONTROL_CACHE") or Path.home() / ".cache" / "wakecontrol")
 
 
-def pymess_python():
-    """Return the python of the pymess venv if pymess imports there, else None.
+def pymess_location():
+    """Return where the python of the pymess venv is looked for.
 
     ``$WAKECONTROL_PYMESS_PYTHON`` overrides the default
     ``$WAKECONTROL_CACHE/venvs/pymess/bin/python``.
     """
-    python = os.environ.get("WAKECONTROL_PYMESS_PYTHON") or str(
+    return os.environ.get("WAKECONTROL_PYMESS_PYTHON") or str(
         cache_dir() / "venvs" / "pymess" / "bin" / "python"
     )
+
+
+def pymess_python():
+    """Return the python at `pymess_location` if pymess imports there, else None.
+
+    That python is run (``import pymess``), and a line says so.
+    """
+    python = pymess_location()
     if not Path(python).is_file():
         return None
+    print(f"PyM.E.S.S.: running {python} -c 'import pymess'", flush=True)
     probe = subprocess.run([python, "-c", "import pymess"], capture_output=True, text=True)
     return python if probe.returncode == 0 else None
 
@@ -337,6 +347,7 @@ def run_pymess(python, kind, matrices, B, C, *, tol, K0=None, delta=-0.02, timeo
 
 
 NOT_INSTALLED = "not installed (python -m benchmarks.peers --setup)"
+NOT_REQUESTED = "not requested (--pymess runs it)"
 #: The peers' 2-norm stopping tests end below the tolerance in our Frobenius residual
 #: (pyMOR's RADI at 6e-13 for 1e-10 on fdm at n = 10,000), so RADI also runs to
 #: tol / TIGHTER, for a comparison at equal or smaller residual.
@@ -436,7 +447,7 @@ def bench_external(*, tol, nu, pymess, timeout=None):
     else:
         _skip(skipped, "external", "pyMOR")
     if pymess is None:
-        _skip(skipped, "external", "PyM.E.S.S.")
+        _skip(skipped, "external", "PyM.E.S.S.", NOT_REQUESTED)
     else:
         # A is unstable: lrnm needs a stabilizing K0; give it the one our Newton-ADI starts
         # from (a RADI run to 1e-4), and time that separately.
@@ -512,7 +523,7 @@ def bench_fdm(*, tol, n0, pymess, timeout=None):
     else:
         _skip(skipped, "fdm", "pyMOR")
     if pymess is None:
-        _skip(skipped, "fdm", "PyM.E.S.S.")
+        _skip(skipped, "fdm", "PyM.E.S.S.", NOT_REQUESTED)
     else:
         print("fdm: PyM.E.S.S. lrnm ...", flush=True)
         row = run_pymess(pymess, "std", {"A": A, "E": E}, B, C, tol=tol, timeout=timeout)
@@ -544,7 +555,7 @@ def bench_mac(*, tol, cells, pymess, timeout=None):
     else:
         _skip(skipped, "mac", "pyMOR")
     if pymess is None:
-        _skip(skipped, "mac", "PyM.E.S.S.")
+        _skip(skipped, "mac", "PyM.E.S.S.", NOT_REQUESTED)
     else:
         print("mac: PyM.E.S.S. lrnm (DAE2) ...", flush=True)
         row = run_pymess(pymess, "dae2", {"E": E, "A": A, "J": J}, B, C, tol=tol, timeout=timeout)
@@ -588,7 +599,7 @@ def bench_chain(*, tol, n, pymess, timeout=None):
     else:
         _skip(skipped, "chain", "pyMOR")
     if pymess is None:
-        _skip(skipped, "chain", "PyM.E.S.S.")
+        _skip(skipped, "chain", "PyM.E.S.S.", NOT_REQUESTED)
     else:
         print("chain: PyM.E.S.S. lrnm (SO2) ...", flush=True)
         # the force B1 and the first-order C, the shapes lrnm takes for the control equation
@@ -635,7 +646,7 @@ def bench_index1(*, tol, buses, pymess, timeout=None):
     else:
         _skip(skipped, "index1", "pyMOR")
     if pymess is None:
-        _skip(skipped, "index1", "PyM.E.S.S.")
+        _skip(skipped, "index1", "PyM.E.S.S.", NOT_REQUESTED)
     else:
         print("index1: PyM.E.S.S. lrnm (DAE1) ...", flush=True)
         names = ("E11", "A11", "A12", "A21", "A22")
@@ -1060,6 +1071,12 @@ def main(argv=None):
         help="keep the other problems of an existing --out file (same --tol and --threads) "
         "and replace those run now",
     )
+    parser.add_argument(
+        "--pymess",
+        action="store_true",
+        dest="with_pymess",
+        help="run PyM.E.S.S. too, in the python of its venv (--setup creates it)",
+    )
     parser.add_argument("-v", "--verbose", action="store_true", help="log every iteration")
     add_threads_argument(parser)
     args = parser.parse_args(argv)
@@ -1080,9 +1097,14 @@ def main(argv=None):
             print()
             print(best_peer_table(results))
             return
-        args.pymess, args.nu = pymess_python(), params.nu
+        args.pymess, args.nu = pymess_python() if args.with_pymess else None, params.nu
+        if args.with_pymess and args.pymess is None:
+            parser.error(
+                f"--pymess: no python that imports pymess at {pymess_location()}; create it "
+                "with --setup, or set WAKECONTROL_PYMESS_PYTHON to one"
+            )
         print(
-            f"PyM.E.S.S.: {args.pymess or 'not installed'}; pyMOR: "
+            f"PyM.E.S.S.: {args.pymess or NOT_REQUESTED}; pyMOR: "
             f"{'available' if have_pymor() else 'not installed'}; BLAS threads: {args.threads}"
         )
         results = {

@@ -72,7 +72,13 @@ from pathlib import Path
 
 import fem
 from benchmarks._flow import add_level_argument
-from benchmarks._threads import add_threads_argument, check_threads, limit_threads, positive_int
+from benchmarks._threads import (
+    add_threads_argument,
+    check_threads,
+    cores,
+    limit_threads,
+    worker_count,
+)
 
 logger = logging.getLogger("benchmarks.study")
 
@@ -234,11 +240,23 @@ def run_task(task, cache=None, threads=1):
 
 
 def read_table(path):
-    """Return the rows of the JSON table at ``path`` (an empty list if it does not exist)."""
+    """Return the rows of the JSON table at ``path`` (an empty list if it does not exist).
+
+    Raises
+    ------
+    ValueError
+        If the file is not a study table, or not valid JSON (a truncated file).
+    """
     path = Path(path)
     if not path.exists():
         return []
-    data = json.loads(path.read_text())
+    try:
+        data = json.loads(path.read_text())
+    except ValueError as error:  # also a file that is not UTF-8 text
+        raise ValueError(
+            f"{path} is not valid JSON (truncated?): {error}; delete it to start the table "
+            "afresh (its tasks run again), or choose another table (--out)"
+        ) from None
     if not isinstance(data, dict) or not isinstance(data.get("rows"), list):
         raise ValueError(f"{path} is not a study table (a JSON object with a 'rows' list)")
     return data["rows"]
@@ -418,24 +436,30 @@ def main(argv=None):
     engine = parser.add_mutually_exclusive_group()
     engine.add_argument(
         "--workers",
-        type=positive_int("--workers"),
+        type=worker_count("--workers"),
         metavar="N",
         help="ProcessPoolExecutor with N processes",
     )
     engine.add_argument(
         "--dask-local",
-        type=positive_int("--dask-local"),
+        type=worker_count("--dask-local"),
         metavar="N",
         help="dask LocalCluster of N",
     )
     engine.add_argument("--scheduler", help="dask scheduler address, e.g. tcp://host:8786")
-    add_threads_argument(parser)
+    add_threads_argument(parser, local=False)  # a --scheduler's workers run elsewhere
     args = parser.parse_args(argv)
+    if args.scheduler is None and args.threads > cores():
+        parser.error(
+            f"--threads takes at most {cores()} (the cores of this machine, where the tasks "
+            f"run without --scheduler), got {args.threads}"
+        )
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", datefmt="%H:%M:%S")
     for name in ("skfem", "lowrank", "fem", "benchmarks.table1"):
         logging.getLogger(name).setLevel(logging.WARNING)
     try:
         tasks = tasks_grid(args.kind, args.levels, args.ells, args.re)
+        read_table(args.table)  # a table that cannot be extended stops the run before work
     except ValueError as error:
         parser.error(str(error))
 

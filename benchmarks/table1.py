@@ -42,6 +42,7 @@ import concurrent.futures as cf
 import hashlib
 import json
 import logging
+import math
 import multiprocessing as mp
 import time
 from pathlib import Path
@@ -54,7 +55,7 @@ from benchmarks._threads import (
     add_threads_argument,
     limit_threads,
     limit_worker_threads,
-    positive_int,
+    worker_count,
 )
 from fem.cache import Store, check_writable, load, save
 from lowrank.hinf import hinf_norm
@@ -105,8 +106,21 @@ def _row_path(model, l, options):
     return fem.cache_dir() / "table1" / f"row-{key}.npz"
 
 
+#: Fields of a row in [0, 1]: reciprocals of gamma_l and gamma_MG (both at least 1) and of
+#: the closed-loop norm (at least 1, the norm of its feedthrough [0; I]).
+_RECIPROCALS = ("gamma_inv", "gamma_mg_inv", "actual_margin")
+
+
 def _checked_row(arrays, row):
-    """``build`` for :func:`fem.cache.load`: a row whose verdict fits its numbers."""
+    """``build`` for :func:`fem.cache.load`: a row of possible numbers and a fitting verdict."""
+    for name in _RECIPROCALS:
+        if not 0 <= row[name] <= 1:
+            raise ValueError(
+                f"{name} = {row[name]} is outside [0, 1] (the reciprocal of a number >= 1)"
+            )
+    for name in ("delta_hinf", "rel_err"):
+        if not row[name] >= 0:
+            raise ValueError(f"{name} = {row[name]} is not a norm (negative or nan)")
     if row["guaranteed"] != (row["delta_hinf"] < row["gamma_inv"]):
         raise ValueError(
             f"guaranteed = {row['guaranteed']} contradicts ||Delta|| = {row['delta_hinf']} "
@@ -385,6 +399,29 @@ def plot(results, path):
     plt.close(fig)
 
 
+def _parse_gamma_factor(text):
+    """Parse ``--gamma-factor``: a finite number larger than 1.
+
+    At the optimal gamma the central controller does not exist
+    (`lowrank.robust.robust_controller`).
+
+    Raises
+    ------
+    argparse.ArgumentTypeError
+        For anything else, saying what it takes.
+    """
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not 1 < value < math.inf:
+        raise argparse.ArgumentTypeError(
+            "--gamma-factor takes a finite number larger than 1 (the controller's gamma "
+            f"as a multiple of max(gamma_MG, gamma_l), e.g. 1.05), got {text!r}"
+        )
+    return value
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     add_level_argument(
@@ -414,14 +451,14 @@ def main(argv=None):
     )
     parser.add_argument(
         "--gamma-factor",
-        type=float,
+        type=_parse_gamma_factor,
         default=1.05,
         help="controller gamma as a multiple of max(gamma_MG, gamma_l), larger than 1",
     )
     parser.add_argument("--no-cache", action="store_true", help="recompute cached rows")
     parser.add_argument(
         "--workers",
-        type=positive_int("--workers"),
+        type=worker_count("--workers"),
         default=2,
         metavar="N",
         help="rows computed at a time",
@@ -429,8 +466,9 @@ def main(argv=None):
     add_threads_argument(parser)
     args = parser.parse_args(argv)
     _configure_logging()
-    if args.gamma_factor <= 1:
-        parser.error("--gamma-factor must be larger than 1")
+    for level in args.levels:
+        if level not in fem.LEVELS:
+            parser.error(f"--level {level}: no such mesh level, choose from {fem.LEVELS}")
     params = flow_parameters(parser, args)
     for l in args.ells:
         if l < 0:

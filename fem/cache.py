@@ -7,7 +7,10 @@ number, the key the file belongs to and the caller's metadata, and ``__sha256__`
 hash of that text and of every array's name, dtype, shape and bytes.
 
 A file is used only if it reads, its hash matches its content, and it has this format
-and the expected key.  Otherwise (changed, truncated, garbage, another key's, an older
+and the expected key.  Each array's ``.npy`` header is checked before the array is read:
+the bytes its shape and dtype declare must be the bytes it holds (numpy allocates the
+declared shape first, so a header of a tiny file could ask for gigabytes).  Otherwise
+(changed, truncated, garbage, a header larger than its data, another key's, an older
 format) it is bad: :func:`load` logs a warning naming the file and the cause, removes
 it and reports it missing, so the caller recomputes it; with ``remove=False`` (files at
 paths a user chose) it raises :class:`CacheError` instead.  The hash is not a
@@ -32,6 +35,7 @@ import hashlib
 import inspect
 import json
 import logging
+import math
 import os
 import struct
 import tempfile
@@ -108,14 +112,16 @@ def cache_dir() -> Path:
 
     ``$WAKECONTROL_CACHE`` if set (``~`` expanded; a relative path is taken relative to
     the current directory), else ``~/.cache/wakecontrol``.  A set but empty (or blank)
-    ``$WAKECONTROL_CACHE`` is an error, not the current directory.
+    ``$WAKECONTROL_CACHE`` is an error, not the current directory.  The directory must
+    be writable: every cached result is written there once computed, so a read-only one
+    is refused here, before the computation rather than after it.
 
     Raises
     ------
     ValueError
         ``$WAKECONTROL_CACHE`` is empty.
     OSError
-        The directory cannot be created.
+        The directory cannot be created; PermissionError if it is not writable.
     """
     value = os.environ.get("WAKECONTROL_CACHE")
     if value is not None and not value.strip():
@@ -132,6 +138,12 @@ def cache_dir() -> Path:
             f"cannot create the cache directory {path}: {err.strerror or err}; set "
             "WAKECONTROL_CACHE to a writable directory"
         ) from err
+    if not os.access(path, os.W_OK | os.X_OK):
+        raise PermissionError(
+            errno.EACCES,
+            f"the cache directory {path} is not writable (results are written there once "
+            "computed); set WAKECONTROL_CACHE to a writable directory",
+        )
     return path.absolute()
 
 
@@ -215,14 +227,45 @@ def save(
         tmp.unlink(missing_ok=True)  # gone after the replace; a failed write's leftover
 
 
+# The readers of the .npy header versions np.savez writes.
+_NPY_HEADERS = {
+    (1, 0): np.lib.format.read_array_header_1_0,
+    (2, 0): np.lib.format.read_array_header_2_0,
+}
+
+
+def _check_declared_size(archive, name, size):
+    """Refuse array ``name`` of ``archive`` (``size`` bytes) unless its header fits its data.
+
+    The shape and dtype of the ``.npy`` header give the bytes the array needs; they must
+    be the bytes the member holds after its header, counted at most up to the archive's
+    size (the member sizes of the zip directory are the file's word too).
+    """
+    info = archive.getinfo(f"{name}.npy")
+    with archive.open(info) as member:
+        version = np.lib.format.read_magic(member)
+        if version not in _NPY_HEADERS:
+            raise ValueError(f"array {name!r} has .npy format {version}, not 1.0 or 2.0")
+        shape, _, dtype = _NPY_HEADERS[version](member)
+        held = min(info.file_size, size) - member.tell()
+    declared = math.prod(shape) * dtype.itemsize
+    if declared != held:
+        raise ValueError(
+            f"array {name!r} declares shape {shape} of {dtype} ({declared:,} bytes) but "
+            f"holds {held:,} bytes"
+        )
+
+
 def _read(f, key):
     """Return ``(arrays, meta)`` of the open file ``f``; raise CacheError's cause."""
     if f.read(4) != b"PK\x03\x04":  # else numpy would take it for a pickle
         raise ValueError("not an .npz archive")
     f.seek(0)
+    size = os.fstat(f.fileno()).st_size
     arrays = {}
     with np.load(f, allow_pickle=False) as data:
         for name in data.files:
+            _check_declared_size(data.zip, name, size)
             try:
                 arrays[name] = data[name]
             except ValueError as err:

@@ -25,6 +25,7 @@ import numpy as np
 import numpy.typing as npt
 import scipy.sparse as sp
 
+from lowrank._checks import check_count
 from lowrank._typing import Array
 from lowrank.errors import WakecontrolError
 from lowrank.linsolve import DirectSolver
@@ -245,8 +246,10 @@ def newton(
     """Newton's method from ``(v, p)`` to a relative E-norm update below ``tol``.
 
     Returns ``(v, p, updates, residuals)``; raises :class:`NewtonError` (carrying the
-    histories) when it does not converge within ``maxiter`` steps or diverges.
+    histories) when it does not converge within ``maxiter`` steps or diverges, and
+    ValueError when ``maxiter`` is not a positive integer.
     """
+    maxiter = check_count(maxiter, "maxiter (Newton steps)")
     solver = _SaddleSolver(model) if solver is None else solver
     v, p = np.array(v, dtype=float), np.array(p, dtype=float)
     updates: list[float] = []
@@ -321,7 +324,7 @@ def steady_states(
     tol : float, optional
         Relative E-norm update at which Newton stops.
     maxiter : int, optional
-        Newton steps allowed.
+        Newton steps allowed, at least 1.
     cache : bool, optional
         Read / write the result under :func:`fem.cache_dir`.
 
@@ -333,6 +336,7 @@ def steady_states(
         raise ValueError(f"picard_steps must be a non-negative integer, got {picard_steps!r}")
     if not tol > 0:
         raise ValueError(f"tol must be positive, got {tol}")
+    maxiter = check_count(maxiter, "maxiter (Newton steps)")
     path = _cache_path(model, picard_steps, tol) if cache else None
     found = None if path is None else load(path, path.name, build=_from_file(model))
     if found is not None:

@@ -2,6 +2,8 @@
 
 Factors are checked, never reshaped: a transposed or flattened ``B`` reshaped to
 ``(n, -1)`` is another matrix of the right size, and its residual looks plausible.
+A system has at least one input and one output: a ``B`` without columns or a ``C``
+without rows is refused (left to Newton-ADI, it ends in a PARDISO failure).
 Tolerances are checked before any work: a relative tolerance of 1 or more is met by
 ``X = 0`` before the first step, and 0, a negative one or NaN is never met, which
 shows only as "raise maxiter" after the last.
@@ -15,7 +17,11 @@ import numpy as np
 
 from ._typing import Array
 
-__all__ = ["check_beta", "check_count", "check_factor", "check_tolerance"]
+__all__ = ["SYSTEM_DIMENSIONS", "check_beta", "check_count", "check_factor", "check_tolerance"]
+
+#: The free dimensions of `check_factor` that count a system's inputs (``m``, the columns
+#: of ``B``) and outputs (``p``, the rows of ``C``): at least 1.
+SYSTEM_DIMENSIONS = ("m", "p")
 
 
 def check_factor(F: object, shape: tuple[int | str, int | str], name: str) -> Array:
@@ -29,6 +35,8 @@ def check_factor(F: object, shape: tuple[int | str, int | str], name: str) -> Ar
         The expected shape, the free dimension named by a string: ``(n, "m")`` for a
         column factor such as ``B`` (n rows), ``("p", n)`` for a row factor such as
         ``C`` (n columns).  A 1-D ``F`` of length ``n`` is one column or one row.
+        The free dimensions in `SYSTEM_DIMENSIONS`, a system's inputs and outputs, are
+        at least 1; others (the rank ``"r"`` of a factor ``Z``) may be 0.
     name : str
         The argument's name in the error messages.
 
@@ -39,8 +47,8 @@ def check_factor(F: object, shape: tuple[int | str, int | str], name: str) -> Ar
     Raises
     ------
     ValueError
-        For another shape (naming ``F``'s shape and ``shape``), complex, non-numeric or
-        non-finite entries.
+        For another shape (naming ``F``'s shape and ``shape``), no columns (rows) in a
+        dimension of `SYSTEM_DIMENSIONS`, complex, non-numeric or non-finite entries.
     """
     F = np.asarray(F)
     if F.dtype.kind == "c":
@@ -54,6 +62,12 @@ def check_factor(F: object, shape: tuple[int | str, int | str], name: str) -> Ar
         F = F[None, :] if rows else F[:, None]
     if F.ndim != 2 or F.shape[1 if rows else 0] != n:
         raise ValueError(f"{name} has shape {F.shape}, expected {expected}")
+    free = shape[0] if rows else shape[1]
+    if free in SYSTEM_DIMENSIONS and F.shape[0 if rows else 1] == 0:
+        raise ValueError(
+            f"{name} has shape {F.shape}, no {'rows' if rows else 'columns'}: a system has "
+            "at least one input (a column of B) and one output (a row of C)"
+        )
     if not np.all(np.isfinite(F)):
         raise ValueError(f"{name} has non-finite entries")
     return np.array(F, dtype=float)

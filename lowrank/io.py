@@ -20,11 +20,22 @@ Both directions check the system the same way (`System`): ``A`` square ``(n, n)`
 silently: for ``n = m`` the guess would be wrong.  ``E``, ``A`` and ``J`` come back as
 CSR matrices (stored sparse, or dense in a ``.mat`` file), ``B`` and ``C`` as dense
 arrays (the solvers take dense factors), all of float64.
+
+Before any matrix is read, the sizes its file declares (the Matrix Market header,
+``scipy.io.whosmat`` for a ``.mat`` file) are checked against the file's size: a
+damaged or edited header would otherwise make the reader allocate gigabytes for a file
+of a few bytes.  A Matrix Market file must hold the text of the entries it declares,
+and no file may declare more than `LOADED_PER_BYTE` bytes of loaded matrices per byte
+of its own, or `LOADED_ANY` bytes at any size.  A Matrix Market ``pattern`` file
+(positions without values) is refused: it would load as a matrix of ones.
 """
 
 from __future__ import annotations
 
+import contextlib
+import math
 import os
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -49,6 +60,13 @@ VARIABLES = {
     "C": "the (p, n) output matrix",
 }
 REQUIRED = ("A", "B", "C")
+
+#: Bytes of loaded matrices a file may declare per byte it holds: 8 bytes a value at
+#: deflate's largest ratio, 1032 to 1 (a compressed ``.mat`` file may be all zeros).
+LOADED_PER_BYTE = 8 * 1032
+#: Bytes of loaded matrices any file may declare, however small (a sparse ``B`` or ``C``
+#: of few entries is loaded dense).
+LOADED_ANY = 2**30
 
 Format = Literal["mat", "mtx"]
 
@@ -237,6 +255,20 @@ def _format(path: Path, format: str | None, *, writing: bool) -> Format:
     return format
 
 
+@contextlib.contextmanager
+def _writing(path: Path) -> Iterator[None]:
+    """Re-raise an OSError of writing at ``path`` naming the file and what to do."""
+    try:
+        yield
+    except OSError as err:
+        where = Path(err.filename or path)
+        if isinstance(err, FileNotFoundError):
+            remedy = f"the directory {where.parent} does not exist: create it first"
+        else:
+            remedy = "choose a path in a directory you can write to"
+        raise OSError(err.errno, f"cannot write {where} ({err.strerror}): {remedy}") from err
+
+
 def save_system(
     path: str | os.PathLike[str],
     *,
@@ -283,24 +315,29 @@ def save_system(
         cannot be told.
     NotADirectoryError, IsADirectoryError
         For ``format='mtx'`` at an existing file, ``'mat'`` at a directory.
+    OSError
+        If a file cannot be written (a missing or read-only directory): naming the path
+        and what to do.
     """
     path = Path(path)
     system = System(E=E, A=A, J=J, B=B, C=C)
     kind = _format(path, format, writing=True)
     stored = {name: getattr(system, name) for name in VARIABLES}
     stored = {name: value for name, value in stored.items() if value is not None}
-    if kind == "mat":
-        # appendmat=False: the file is the path given, not path + ".mat"
-        sio.savemat(path, stored, appendmat=False)
-        return path
-    path.mkdir(exist_ok=True)
-    for name in VARIABLES.keys() - stored.keys():
-        (path / f"{name}.mtx").unlink(missing_ok=True)
-    for name, value in stored.items():
-        # symmetry="general": no symmetry test on large matrices, entries as given
-        sio.mmwrite(
-            path / f"{name}.mtx", value, comment=f"{name}, {VARIABLES[name]}", symmetry="general"
-        )
+    # Files are opened here, not by scipy.io: its savemat names no path when it cannot
+    # open one, and its mmwrite writes nothing and raises nothing.
+    with _writing(path):
+        if kind == "mat":
+            with open(path, "wb") as f:
+                sio.savemat(f, stored)
+            return path
+        path.mkdir(exist_ok=True)
+        for name in VARIABLES.keys() - stored.keys():
+            (path / f"{name}.mtx").unlink(missing_ok=True)
+        for name, value in stored.items():
+            with open(path / f"{name}.mtx", "wb") as f:
+                # symmetry="general": no symmetry test on large matrices, entries as given
+                sio.mmwrite(f, value, comment=f"{name}, {VARIABLES[name]}", symmetry="general")
     return path
 
 
@@ -330,18 +367,61 @@ def _check_names(path: Path, found: set[str], suffix: str, allow_extra: bool) ->
     return [name for name in VARIABLES if name in found]
 
 
-def _read_mat(path: Path, allow_extra: bool) -> dict[str, object]:
+def _check_declared(what: str, loaded: int, size: int) -> None:
+    """Refuse a matrix declared (``what``) to take ``loaded`` bytes by a file of ``size``."""
+    limit = max(LOADED_ANY, LOADED_PER_BYTE * size)
+    if loaded > limit:
+        raise ValueError(
+            f"{what}: {loaded:,} bytes loaded, more than the {limit:,} bytes a file of "
+            f"{size:,} bytes may declare; its header is damaged or wrong"
+        )
+
+
+def _loaded_bytes(name: str, shape: tuple[int, ...], *, sparse: bool, entries: int = 0) -> int:
+    """Bytes of ``name`` of ``shape`` loaded: dense (as ``B`` and ``C`` always) or CSR."""
+    if sparse and name not in ("B", "C"):
+        # a row pointer a row, an index and a value an entry, 8 bytes each at most
+        return 8 * (shape[0] + 1 + 2 * entries)
+    return 8 * math.prod(shape)
+
+
+@contextlib.contextmanager
+def _matlab_errors(path: Path) -> Iterator[None]:
+    """Re-raise what scipy.io raises on a file it cannot read as a ValueError naming it."""
     try:
-        found = {name for name, _, _ in sio.whosmat(path)}
-        names = _check_names(path, found, "", allow_extra)
-        matrices = sio.loadmat(path, variable_names=names)
+        yield
     except NotImplementedError as err:  # scipy's answer to a version 7.3 (HDF5) file
         raise ValueError(
             f"{path} is a MATLAB 7.3 (HDF5) file, which scipy.io cannot read: save it with "
             f"save(file, 'E', 'A', 'J', 'B', 'C', '-v7') in MATLAB ({err})"
         ) from err
-    except MatReadError as err:
-        raise ValueError(f"{path} is not a readable MATLAB file: {err}") from err
+    except MemoryError as err:  # a data element larger than its file, or a large file
+        raise ValueError(
+            f"{path} does not fit in memory: a damaged file can declare more data than it "
+            f"holds ({err})"
+        ) from err
+    except (MatReadError, ValueError, LookupError, OSError) as err:
+        raise ValueError(
+            f"{path} is not a MATLAB .mat file (versions 4 to 7.2, the 7.3 HDF5 format "
+            f"excepted) or it is damaged: {type(err).__name__}: {err}"
+        ) from err
+
+
+def _read_mat(path: Path, allow_extra: bool) -> dict[str, object]:
+    with open(path, "rb") as f:
+        size = os.fstat(f.fileno()).st_size
+        with _matlab_errors(path):
+            declared = sio.whosmat(f)
+        names = _check_names(path, {name for name, _, _ in declared}, "", allow_extra)
+        for name, shape, kind in declared:
+            if name in names:
+                loaded = _loaded_bytes(name, shape, sparse=kind == "sparse")
+                _check_declared(
+                    f"{path} declares {name} a {kind} array of shape {shape}", loaded, size
+                )
+        f.seek(0)
+        with _matlab_errors(path):
+            matrices = sio.loadmat(f, variable_names=names)
     # loadmat adds __header__, __version__ and __globals__
     return {name: matrices[name] for name in names}
 
@@ -352,6 +432,27 @@ def _read_mtx(path: Path, allow_extra: bool) -> dict[str, object]:
     matrices = {}
     for name in names:
         file = path / f"{name}.mtx"
+        try:
+            rows, cols, entries, layout, field, _ = sio.mminfo(file)
+        except ValueError as err:
+            raise ValueError(f"{file} is not a readable Matrix Market file: {err}") from err
+        if field == "pattern":
+            raise ValueError(
+                f"{file} is a pattern Matrix Market file: it has no values, only the "
+                f"positions of nonzeros; write {name} with its values (field real)"
+            )
+        size = file.stat().st_size
+        what = f"{file} declares a {rows} x {cols} {layout} matrix of {entries:,} entries"
+        # The least text of the entries: "i j v" and a line break (4 bytes, generously);
+        # in an array file a value and a line break, of half the values when symmetric.
+        least = 4 * entries if layout == "coordinate" else entries // 2
+        if least > size:
+            raise ValueError(
+                f"{what}, at least {least:,} bytes of text, but has {size:,} bytes: it is "
+                "truncated or its header is wrong"
+            )
+        loaded = _loaded_bytes(name, (rows, cols), sparse=layout == "coordinate", entries=entries)
+        _check_declared(what, loaded, size)
         try:
             matrices[name] = sio.mmread(file)
         except ValueError as err:
@@ -388,7 +489,8 @@ def load_system(
         Naming the file: a missing ``A``, ``B`` or ``C``, extra variables (unless
         ``allow_extra``), a variable of the wrong shape, complex or non-finite entries
         (see `System`), a file that is no MATLAB or Matrix Market file, a MATLAB 7.3
-        file.
+        file, a Matrix Market pattern file, declared sizes the file cannot hold (see
+        the module docstring).
     """
     path = Path(path)
     kind = _format(path, format, writing=False)

@@ -5,6 +5,7 @@ import logging
 import multiprocessing as mp
 import os
 import pickle
+import zipfile
 from types import SimpleNamespace
 
 import numpy as np
@@ -63,13 +64,17 @@ def test_a_crafted_pair_file_runs_no_code(tmp_path, caplog):
 # ----------------------------------------------------------------------------- 2: checked
 
 
+#: The fields of a row `benchmarks.table1` checks, at possible values.
+_FAKE_ROW = {"gamma_mg_inv": 0.2, "actual_margin": 0.5, "rel_err": 1e-3, "guaranteed": True}
+
+
 def _fake_rows(monkeypatch, delta=0.1, gamma_inv=0.22):
     """Replace the row computation by a counted one; return the call list."""
     calls = []
 
     def row(model, states, l, **options):
         calls.append(l)
-        return {"l": l, "delta_hinf": delta, "gamma_inv": gamma_inv, "guaranteed": True}
+        return {**_FAKE_ROW, "l": l, "delta_hinf": delta, "gamma_inv": gamma_inv}
 
     monkeypatch.setattr(table1, "table1_row", row)
     return calls
@@ -435,9 +440,7 @@ def test_a_bad_file_raises_a_clear_error_where_not_removed(tmp_path, damage):
 def test_a_row_whose_verdict_contradicts_its_numbers_is_recomputed(monkeypatch, caplog):
     calls = _fake_rows(monkeypatch)
     path = table1._row_path(_FAKE_MODEL, 5, table1.OPTIONS)
-    cache.save(
-        path, path.name, meta={"l": 5, "delta_hinf": 5.0, "gamma_inv": 0.22, "guaranteed": True}
-    )
+    cache.save(path, path.name, meta={**_FAKE_ROW, "l": 5, "delta_hinf": 5.0, "gamma_inv": 0.22})
     with caplog.at_level(logging.WARNING):
         row = table1.cached_row(_FAKE_MODEL, 5, table1.OPTIONS, states=object())
     assert row["delta_hinf"] == 0.1 and calls == [5]
@@ -470,3 +473,39 @@ def test_save_refuses_array_names_that_numpy_savez_takes_as_its_own_arguments(tm
     with pytest.raises(TypeError, match=f"cannot store array '{name}'"):
         cache.save(tmp_path / "x.npz", "k", {name: np.arange(3)})
     assert not list(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("reciprocal", ["gamma_inv", "gamma_mg_inv", "actual_margin"])
+def test_a_row_with_an_impossible_number_is_recomputed(monkeypatch, caplog, reciprocal):
+    calls = _fake_rows(monkeypatch)
+    path = table1._row_path(_FAKE_MODEL, 6, table1.OPTIONS)
+    stored = {**_FAKE_ROW, "l": 6, "delta_hinf": 0.1, "gamma_inv": 0.22, reciprocal: 3.0}
+    cache.save(path, path.name, meta=stored)
+    with caplog.at_level(logging.WARNING):
+        row = table1.cached_row(_FAKE_MODEL, 6, table1.OPTIONS, states=object())
+    assert row[reciprocal] != 3.0 and calls == [6]
+    assert f"{reciprocal} = 3.0 is outside [0, 1]" in caplog.text
+
+
+def test_an_array_header_declaring_more_than_the_file_holds_is_quarantined(tmp_path, caplog):
+    path = tmp_path / "huge.npz"
+    cache.save(path, "k", {"x": np.zeros(4)})
+    with zipfile.ZipFile(path) as archive:
+        members = {info.filename: archive.read(info) for info in archive.infolist()}
+    # x's .npy header declares shape (400000000,): 3.2 GB in a file of a few hundred bytes
+    assert members["x.npy"].count(b"(4,), }      ") == 1
+    members["x.npy"] = members["x.npy"].replace(b"(4,), }      ", b"(400000000,)}")
+    with zipfile.ZipFile(path, "w") as archive:  # a valid archive, CRCs recomputed
+        for name, data in members.items():
+            archive.writestr(name, data)
+    with caplog.at_level(logging.WARNING):
+        assert cache.load(path, "k") is None
+    assert "declares shape (400000000,)" in caplog.text and not path.exists()
+
+
+def test_a_read_only_cache_directory_is_refused_before_any_work(tmp_path, monkeypatch):
+    monkeypatch.setenv("WAKECONTROL_CACHE", str(tmp_path))
+    # as a user who may not write there (root may write to a mode-0500 directory)
+    monkeypatch.setattr(cache.os, "access", lambda path, mode: False)
+    with pytest.raises(PermissionError, match="is not writable .* set WAKECONTROL_CACHE"):
+        cache.cache_dir()

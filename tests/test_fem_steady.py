@@ -95,3 +95,12 @@ def test_picard_errors_at_the_default_level_follow_the_paper():
     for step, value in paper.items():
         # Same trend and magnitude on another mesh (references.md): within 25 %.
         assert states.rel_err[step] == pytest.approx(value, rel=0.25)
+
+
+@pytest.mark.parametrize("maxiter", [0, -1, 2.5, True])
+def test_newton_steps_must_be_a_positive_integer(model, states, maxiter):
+    message = r"maxiter \(Newton steps\) must be a positive integer"
+    with pytest.raises(ValueError, match=message):
+        steady.newton(model, states.v_inf, states.p_inf, maxiter=maxiter)
+    with pytest.raises(ValueError, match=message):  # before the cached states are read
+        model.steady_states(picard_steps=10, maxiter=maxiter)

@@ -1,6 +1,7 @@
 """Systems saved and loaded (lowrank.io): exact round trips, every refusal, a solve."""
 
 import re
+import struct
 
 import numpy as np
 import pytest
@@ -255,7 +256,7 @@ def test_bad_system_is_refused_before_anything_is_written(tmp_path, stokes):
 def test_unreadable_files_are_named(tmp_path):
     junk = tmp_path / "junk.mat"
     junk.write_bytes(b"")
-    with pytest.raises(ValueError, match=re.escape(f"{junk} is not a readable MATLAB file")):
+    with pytest.raises(ValueError, match=re.escape(f"{junk} is not a MATLAB .mat file")):
         load_system(junk)
     # a MATLAB 7.3 header: 116 bytes of text, 8 of subsystem offset, version 0x0200, "IM"
     text = b"MATLAB 7.3 MAT-file, Platform: GLNXA64, HDF5 schema 1.00 ."
@@ -271,6 +272,60 @@ def test_unreadable_files_are_named(tmp_path):
         ValueError, match=re.escape(f"{folder / 'A.mtx'} is not a readable Matrix")
     ):
         load_system(folder)
+
+
+@pytest.mark.parametrize("content", [b"A B C\n1 2 3\n", "npz"])
+def test_other_files_named_mat_are_refused_naming_the_path(tmp_path, content):
+    path = tmp_path / "system.mat"
+    if content == "npz":
+        np.savez(path.with_suffix(".npz"), A=np.eye(2))
+        path.with_suffix(".npz").rename(path)
+    else:
+        path.write_bytes(content)
+    with pytest.raises(ValueError, match=re.escape(f"{path} is not a MATLAB .mat file")):
+        load_system(path)
+
+
+def test_matrix_market_headers_are_checked_before_reading(tmp_path, stokes):
+    folder = _save(tmp_path, "mtx", A=stokes["A"], B=stokes["B"], C=stokes["C"])
+    (folder / "A.mtx").write_text(
+        "%%MatrixMarket matrix coordinate real general\n2 2 1000000000\n1 1 1.0\n"
+    )
+    with pytest.raises(ValueError, match="at least 4,000,000,000 bytes of text, but has"):
+        load_system(folder)
+    (folder / "A.mtx").write_text(
+        "%%MatrixMarket matrix coordinate real general\n1000000000 1000000000 1\n1 1 1.0\n"
+    )
+    with pytest.raises(ValueError, match="bytes loaded, more than the 1,073,741,824 bytes"):
+        load_system(folder)
+    (folder / "A.mtx").write_text(
+        "%%MatrixMarket matrix array real general\n1000000000 1000000000\n1.0\n"
+    )
+    with pytest.raises(ValueError, match="truncated or its header is wrong"):
+        load_system(folder)
+    (folder / "A.mtx").write_text(
+        "%%MatrixMarket matrix coordinate pattern general\n2 2 2\n1 1\n2 2\n"
+    )
+    with pytest.raises(ValueError, match="pattern Matrix Market file: it has no values"):
+        load_system(folder)
+
+
+def test_mat_headers_declaring_more_than_the_file_can_hold_are_refused(tmp_path, stokes):
+    path = _save(tmp_path, "mat", A=stokes["A"], B=stokes["B"], C=stokes["C"])
+    n, m = stokes["B"].shape
+    data = path.read_bytes()
+    # B's dimensions subelement (miINT32, 8 bytes): n x m becomes 1e9 x m, 8 GB dense
+    dims = struct.pack("<4i", 5, 8, n, m)
+    assert data.count(dims) == 1
+    path.write_bytes(data.replace(dims, struct.pack("<4i", 5, 8, 10**9, m)))
+    with pytest.raises(ValueError, match=r"declares B a double array of shape \(1000000000,"):
+        load_system(path)
+
+
+def test_save_to_an_impossible_place_names_the_path(tmp_path, stokes):
+    missing = tmp_path / "no" / "system.mat"
+    with pytest.raises(OSError, match=re.escape(f"cannot write {missing}") + ".*does not exist"):
+        save_system(missing, A=stokes["A"], B=stokes["B"], C=stokes["C"])
 
 
 @pytest.mark.parametrize("trans", [False, True])

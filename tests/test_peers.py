@@ -173,3 +173,40 @@ def test_pymess_rows(problem, no_pymor):
     assert row["rank"] > 0
     if row["converged"]:  # its own 2-norm test met: ours then agrees to a few digits
         assert row["rel_residual"] <= 1e-6, row
+
+
+@pytest.fixture
+def fake_pymess(tmp_path, monkeypatch):
+    """A PyM.E.S.S. python that records its arguments; no problem is solved."""
+    calls = tmp_path / "calls"
+    python = _script(tmp_path / "venv/bin/python", f'echo "$@" >> {calls}')
+    monkeypatch.setenv("WAKECONTROL_PYMESS_PYTHON", str(python))
+    monkeypatch.setattr(peers, "have_pymor", lambda: False)
+    monkeypatch.setattr(peers, "_warm_up", lambda: None)
+    seen = []
+    monkeypatch.setitem(peers.PROBLEMS, "small", lambda args: seen.append(args.pymess) or [])
+    return python, calls, seen
+
+
+def test_pymess_python_runs_only_when_requested(fake_pymess, tmp_path, capsys):
+    python, calls, seen = fake_pymess
+    argv = ["--problems", "small", "--out", str(tmp_path / "peers.json")]
+    peers.main(argv)
+    assert not calls.exists() and seen == [None]
+    assert f"PyM.E.S.S.: {peers.NOT_REQUESTED}" in capsys.readouterr().out
+    peers.main([*argv, "--pymess"])
+    assert calls.read_text() == "-c import pymess\n" and seen == [None, str(python)]
+    out = capsys.readouterr().out
+    assert f"PyM.E.S.S.: running {python} -c 'import pymess'" in out
+    assert f"PyM.E.S.S.: {python};" in out
+
+
+def test_pymess_requested_but_missing_is_a_usage_error(fake_pymess, tmp_path, capsys):
+    python, calls, seen = fake_pymess
+    python.write_text("#!/bin/sh\nexit 1\n")  # pymess does not import
+    with pytest.raises(SystemExit) as stop:
+        peers.main(["--problems", "small", "--pymess", "--out", str(tmp_path / "peers.json")])
+    assert stop.value.code == 2
+    err = capsys.readouterr().err
+    assert f"--pymess: no python that imports pymess at {python}; create it with --setup" in err
+    assert seen == [] and not (tmp_path / "peers.json").exists()

@@ -125,3 +125,65 @@ def test_dask_local_cluster_gives_the_serial_table(tmp_path):
     for row in result.rows:
         assert not row["worker"].endswith(f":{os.getpid()}")  # ran in a worker process
         assert row["cache"] == os.environ["WAKECONTROL_CACHE"]  # the session's cache
+
+
+def test_a_truncated_table_is_named_before_any_work(tmp_path, counted, capsys):
+    table = tmp_path / "study.json"
+    text = '{"rows": [{"key": "steady/level=0/l=3/Re=100", "status": "o'
+    table.write_text(text)
+    message = f"{table} is not valid JSON (truncated?)"
+    with pytest.raises(ValueError, match=r"not valid JSON \(truncated\?\).*delete it"):
+        study.read_table(table)
+    with pytest.raises(SystemExit) as stop:
+        study.main(["--ells", "3", "--out", str(table)])
+    assert stop.value.code == 2
+    err = capsys.readouterr().err
+    assert message in err and "choose another table (--out)" in err
+    assert counted == [] and table.read_text() == text
+
+
+def test_threads_beyond_the_cores_only_for_a_scheduler(tmp_path, monkeypatch, capsys):
+    distributed = pytest.importorskip("distributed")
+    from benchmarks._threads import cores
+
+    many = str(cores() + 1)
+    with pytest.raises(SystemExit) as stop:
+        study.main(["--threads", many, "--out", str(tmp_path / "study.json")])
+    assert stop.value.code == 2
+    assert (
+        f"--threads takes at most {cores()} (the cores of this machine" in capsys.readouterr().err
+    )
+
+    class Client:  # a scheduler whose workers run elsewhere, never contacted
+        def __init__(self, address):
+            self.address = address
+
+        def get_executor(self, pure):
+            return None
+
+        def close(self):
+            pass
+
+    runs = []
+
+    def run_study(tasks, *, executor, table, threads):
+        runs.append(threads)
+        return study.StudyResult(rows=[], computed=[], failed=[], skipped=[], seconds=0.0)
+
+    monkeypatch.setattr(distributed, "Client", Client)
+    monkeypatch.setattr(study, "run_study", run_study)
+    argv = ["--threads", many, "--scheduler", "tcp://head:8786"]
+    study.main([*argv, "--out", str(tmp_path / "study.json")])
+    assert runs == [int(many)]
+
+
+@pytest.mark.parametrize("option", ["--workers", "--dask-local"])
+def test_worker_processes_are_bounded_by_the_cores(option, tmp_path, capsys):
+    from benchmarks._threads import WORKERS_PER_CORE, cores
+
+    most = WORKERS_PER_CORE * cores()
+    with pytest.raises(SystemExit) as stop:
+        study.main([option, str(most + 1), "--out", str(tmp_path / "study.json")])
+    assert stop.value.code == 2
+    assert f"{option} takes at most {most} ({WORKERS_PER_CORE} per core" in capsys.readouterr().err
+    assert not (tmp_path / "study.json").exists()

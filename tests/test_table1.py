@@ -137,3 +137,39 @@ def test_several_levels_in_one_file_and_plot(model, states, tmp_path):
     assert [r["level"] for r in result["levels"]] == [0, 0]
     assert result["levels"][1]["rows"] == [row] and result["options"] == table1.OPTIONS
     assert png.stat().st_size > 0
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--level", "-1"], "--level -1: no such mesh level, choose from (0, 1,"),
+        (["--level", "0", "99"], "--level 99: no such mesh level"),
+        (["--gamma-factor", "inf"], "--gamma-factor takes a finite number larger than 1"),
+        (["--gamma-factor", "nan"], "got 'nan'"),
+        (["--gamma-factor", "1"], "got '1'"),
+        (["--gamma-factor", "-2"], "got '-2'"),
+        (["--gamma-factor", "x"], "got 'x'"),
+    ],
+)
+def test_bad_levels_and_gamma_factors_are_usage_errors(argv, message, tmp_path, capsys):
+    from benchmarks import table1
+
+    out = tmp_path / "table1.json"
+    with pytest.raises(SystemExit) as stop:
+        table1.main([*argv, "--out", str(out)])
+    assert stop.value.code == 2
+    err = capsys.readouterr().err
+    assert err.startswith("usage: ") and message in err
+    assert not out.exists()
+
+
+def test_workers_beyond_the_cores_are_refused(tmp_path, capsys):
+    from benchmarks import table1
+    from benchmarks._threads import WORKERS_PER_CORE, cores, worker_count
+
+    most = WORKERS_PER_CORE * cores()
+    assert worker_count("--workers")(str(most)) == most
+    with pytest.raises(SystemExit) as stop:
+        table1.main(["--workers", str(most + 1), "--out", str(tmp_path / "table1.json")])
+    assert stop.value.code == 2
+    assert f"--workers takes at most {most}" in capsys.readouterr().err

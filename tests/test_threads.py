@@ -193,3 +193,19 @@ def test_limit_threads_reaches_children_and_is_undone(monkeypatch):
         with pytest.raises(ValueError, match="BLAS threads must be an integer >= 1"):
             with limit_threads(bad):
                 pass
+
+
+def test_threads_beyond_the_cores_are_refused(capsys, monkeypatch):
+    from benchmarks import _threads
+
+    many = str(_threads.cores() + 1)
+    for name in SCRIPTS:
+        module = importlib.import_module(f"benchmarks.{name}")
+        with pytest.raises(SystemExit) as stop:
+            module.main(["--threads", many])
+        assert stop.value.code == 2, name
+        err = capsys.readouterr().err
+        assert f"--threads takes at most {_threads.cores()} (the cores of this machine" in err
+    monkeypatch.delattr(_threads.os, "sched_getaffinity", raising=False)
+    monkeypatch.setattr(_threads.os, "cpu_count", lambda: None)
+    assert _threads.cores() == 1  # an unknown count: one core
