@@ -26,7 +26,13 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-__all__ = ["fdm_convection_diffusion", "mac_stokes", "power_network", "triple_chain"]
+__all__ = [
+    "clustered_modes",
+    "fdm_convection_diffusion",
+    "mac_stokes",
+    "power_network",
+    "triple_chain",
+]
 
 PATCH_HALF_WIDTH = 0.08  # half side of the square actuator and sensor patches
 
@@ -458,3 +464,52 @@ def power_network(n_buses, *, seed=0, damping=10.0, m=2, p=2):
     C = np.zeros((p, 2 * n_g))
     C[np.arange(p), n_g + np.arange(n_g - p, n_g)] = 1.0
     return E11, A11, A12, A21, A22, B, C
+
+
+def clustered_modes(
+    pairs,
+    *,
+    n=200,
+    band=(900.0, 1100.0),
+    damping=-1e-3,
+    extra=(),
+    descriptor=False,
+    m=2,
+    p=2,
+    seed=0,
+):
+    """Return ``(E, A, B, C)``: lightly damped modes crowded in a frequency band.
+
+    ``pairs`` eigenvalue pairs ``damping +- i w`` with ``w`` evenly in ``band``, the
+    pairs ``extra`` (complex numbers ``z`` for ``z, conj(z)``), and well damped real
+    eigenvalues ``-geomspace(1, 1e3)`` for the other states, in a random orthonormal
+    basis; with ``descriptor`` the pencil ``(E, E A_0)`` of a random symmetric positive
+    definite ``E`` (eigenvalues 0.5 to 2), whose eigenvalues are those of ``A_0``.  The
+    hard spectra for the stability test and the H-inf norm: a pole pair of damping
+    ratio 1e-7 among the cluster has a peak of ``sigma_max(G(i w))`` of width
+    ``2 |Re lambda|`` that a coarse search misses.
+
+    Returns
+    -------
+    E : (n, n) CSR matrix
+    A : (n, n) CSR matrix
+    B : (n, m) ndarray
+    C : (p, n) ndarray
+    """
+    rng = np.random.default_rng(seed)
+    modes = [complex(damping, w) for w in np.linspace(*band, pairs)] + [complex(z) for z in extra]
+    blocks = [np.array([[z.real, z.imag], [-z.imag, z.real]]) for z in modes]
+    blocks.append(np.diag(-np.geomspace(1.0, 1e3, n - 2 * len(modes))))
+    A0 = np.zeros((n, n))
+    i = 0
+    for block in blocks:
+        A0[i : i + len(block), i : i + len(block)] = block
+        i += len(block)
+    Q, _ = np.linalg.qr(rng.standard_normal((n, n)))
+    A0 = Q @ A0 @ Q.T
+    E = np.eye(n)
+    if descriptor:
+        U, _ = np.linalg.qr(rng.standard_normal((n, n)))
+        E = U @ np.diag(np.geomspace(0.5, 2.0, n)) @ U.T
+    B, C = rng.standard_normal((n, m)), rng.standard_normal((p, n))
+    return sp.csr_matrix(E), sp.csr_matrix(E @ A0), B, C

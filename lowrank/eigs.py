@@ -30,7 +30,7 @@ from ._checks import check_count, check_tolerance
 from ._typing import Array, ComplexArray
 from .pencils import Pencil
 
-__all__ = ["EigenResult", "rightmost_eigenvalues"]
+__all__ = ["EigenResult", "rightmost_eigenvalues", "shift_invert_operator"]
 
 logger = logging.getLogger(__name__)
 
@@ -58,7 +58,8 @@ class EigenResult:
     shifts: tuple[complex, ...]
 
 
-def _operator(pencil, sigma, trans):
+def shift_invert_operator(pencil, sigma, trans=False):
+    """``x -> (A - sigma E)^{-1} E x`` as a LinearOperator (real for a real ``sigma``)."""
     dtype = complex if complex(sigma).imag != 0 else float
 
     def matvec(x):
@@ -146,7 +147,7 @@ def rightmost_eigenvalues(
                 pencil.solve_shifted(-sigma, pencil.apply_E(np.eye(n), trans), trans)
             )
         else:
-            op = _operator(pencil, sigma, trans)
+            op = shift_invert_operator(pencil, sigma, trans)
             v0 = start.real if op.dtype == float else start.astype(complex)
             mu, X = spla.eigs(op, k=k, which="LM", ncv=ncv, tol=tol, maxiter=maxiter, v0=v0)
         finite = np.abs(mu) > 1e-14 * np.abs(mu).max()

@@ -8,6 +8,8 @@ exception it has always been, so ``except ValueError`` and the like keep catchin
   iterative linear solve did;
 - `lowrank.results.UnstableSystemError` (``ValueError``), an eigenvalue on or right of
   the imaginary axis;
+- `lowrank.results.UncertifiedError` (``RuntimeError``), a stability verdict or an
+  H-inf norm that could not be certified (it carries the partial result);
 - `lowrank.hinf.HinfConvergenceError` (``RuntimeError``);
 - `fem.cache.CacheError` (``ValueError``), a cache file that cannot be used;
 - `fem.steady.NewtonError` (``RuntimeError``);

@@ -21,6 +21,7 @@ __all__ = [
     "RiccatiResult",
     "ConvergenceError",
     "ConvergenceWarning",
+    "UncertifiedError",
     "UnstableSystemError",
 ]
 
@@ -160,6 +161,22 @@ class UnstableSystemError(WakecontrolError, ValueError):
     """
 
     def __init__(self, message: str, result: StabilityResult | None = None) -> None:
+        super().__init__(message)
+        self.result = result
+
+    def __reduce__(self) -> tuple[object, ...]:
+        return type(self), (self.args[0], self.result)
+
+
+class UncertifiedError(WakecontrolError, RuntimeError):
+    """A certificate (stability, an H-inf norm) could not be established.
+
+    ``result`` holds the partial result, whose ``certified`` is False: what was computed
+    is right, but it does not decide.  The message says what to change; the function
+    that raised takes ``certify=False`` to return such a result instead.
+    """
+
+    def __init__(self, message: str, result: Any = None) -> None:
         super().__init__(message)
         self.result = result
 

@@ -26,29 +26,25 @@ modulus is not accurate enough to tell the sides apart, while their Rayleigh quo
 or whose Ritz value lies outside the circle, is refined by shift-and-invert Arnoldi at
 its estimate (`lowrank.eigs.rightmost_eigenvalues`) before it is reported.
 
-What the test guarantees, and what it cannot:
+The Cayley test alone cannot see an unstable eigenvalue with ``Re lambda`` below its
+resolution ``tol |lambda - sigma|^2 / (2 sigma)`` (`StabilityResult.resolution`: at
+``sigma = 100`` and ``tol = 1e-4`` that is 0.005 at ``|lambda| = 10`` and 0.5 at
+``|lambda| = 1000``), and inside a crowd of eigenvalues at the circle Arnoldi may return
+others than those of largest ``|mu|``: a pair at ``1e-4 + 1000.5i`` among lightly damped
+modes at ``-1 + i [900, 1100]`` has ``|mu| = 1 + 2e-8`` and was missed.  So the band
+``|Im lambda| <= R`` of the axis is covered by shift-and-invert discs as well
+(`lowrank.axis.cover_axis`: the ``k`` eigenvalues nearest points ``i w``, spaced by the
+discs' radii), which see every eigenvalue near the axis whatever its damping.
 
-- An eigenvalue reported unstable is an eigenvalue of the pencil (its residual is in the
-  result) with ``Re lambda >= 0``: no false alarms.
-- "Stable" means: ARPACK converged the ``k`` eigenvalues of largest ``|mu|`` to ``tol``,
-  none of them is right of the axis, and the others have ``|mu| <= r`` (``r`` the
-  smallest modulus of the ``k``, times ``1 + tol``), i.e. lie in the disk
-  ``|lambda + sigma| <= r |lambda - sigma|`` of the left half-plane, whose rightmost
-  point ``-sigma (1 - r) / (1 + r)`` is ``StabilityResult.bound``.
-- It rests on Arnoldi's premise that no eigenvalue of larger modulus was missed.  That
-  holds for eigenvalues whose ``|mu| - 1`` exceeds ``tol`` (outliers of the transformed
-  spectrum converge first).  It does not hold inside a crowded cluster at the circle,
-  so ``bound`` is only as good as that premise: on the cylinder wake at mesh level 4
-  (76,716 velocities) the stiff slit modes fill ``1 - 5e-4 < |mu| < 1`` at
-  ``sigma = 100``, and a basis of 120 converged a stiff eigenvalue (-2.3e8, ``|mu| =
-  0.99999914``) above the largest that a basis of 80 had converged (0.99999883).  It
-  does not hold either for an unstable eigenvalue with
-  ``Re lambda < tol |lambda - sigma|^2 / (2 sigma)``, which is indistinguishable from the
-  stable cluster at the circle: at ``sigma = 100`` and ``tol = 1e-4`` that is
-  ``Re lambda < 0.005`` for ``|lambda| < 10`` and ``Re lambda < 0.5`` at
-  ``|lambda| = 1000``.  `StabilityResult.resolution` gives the threshold at any
-  ``lambda``.  Choose ``sigma`` near the moduli of the modes that matter (it sets where
-  the test is sharpest).
+What "stable" certifies (``certified`` True): every eigenvalue with ``|Im lambda| <= R``
+has ``Re lambda <= bound < 0``.  Right of ``-delta`` (``delta`` the discs' half-width at
+each frequency) the discs hold every eigenvalue; right of the resolution the Cayley test
+sees them as eigenvalues outside the unit circle, on Arnoldi's premise that such
+outliers of the transform converge first.  The discs' height must exceed the resolution
+at every frequency of the band, or nothing is certified.  Beyond the band only the
+Cayley test speaks: no eigenvalue with ``Re lambda`` above the resolution.  An
+eigenvalue reported unstable is one (refined by shift-and-invert; its residual is in the
+result), which certifies instability.
 
 Source: the Cayley transform for rightmost eigenvalues, Meerbergen & Spence,
 "Implicitly restarted Arnoldi with purification for the shift-invert transformation",
@@ -72,11 +68,12 @@ import scipy.sparse.linalg as spla
 
 from ._checks import check_count, check_tolerance
 from ._typing import Array, ComplexArray
-from .eigs import rightmost_eigenvalues
+from .axis import AxisCover, Disc, cover_axis, distinct, nearest_eigenvalues
+from .eigs import rightmost_eigenvalues, shift_invert_operator
 from .pencils import Pencil, fingerprint
-from .results import UnstableSystemError
+from .results import UncertifiedError, UnstableSystemError
 
-__all__ = ["StabilityResult", "require_stable", "stability"]
+__all__ = ["StabilityResult", "UncertifiedError", "require_stable", "stability"]
 
 logger = logging.getLogger(__name__)
 
@@ -94,34 +91,53 @@ class StabilityResult:
     Attributes
     ----------
     stable : bool
-        No eigenvalue with ``Re lambda >= 0`` found, and ARPACK converged (module
-        docstring: what this guarantees).
+        No eigenvalue with ``Re lambda >= 0`` found (``certified`` says whether that
+        decides: module docstring).
+    certified : bool
+        For a stable result: every eigenvalue with ``|Im lambda| <= band`` has ``Re
+        lambda <= bound < 0``.  For an unstable one: an eigenvalue on or right of the
+        axis was found (``unstable``, with its residual).
     unstable : (u,) complex ndarray
         The eigenvalues found on or right of the imaginary axis (``Re lambda >=
         -1e-10 |lambda|``), refined, rightmost first.
     eigenvalues : complex ndarray
-        Every eigenvalue the test computed (the ``k`` of largest ``|mu|`` and those
-        near the ``near`` points), rightmost first.
+        Every eigenvalue the test computed (the ``k`` of largest ``|mu|``, those of the
+        discs and those near the ``near`` points), rightmost first.
     residuals : ndarray
-        ``||Pi^T (A v - lambda E v)|| / (||A v|| + |lambda| ||E v||)`` of each.
+        ``||Pi^T (A v - lambda E v)|| / (||A v|| + |lambda| ||E v||)`` of the Cayley
+        test's and the refined eigenvalues (``nan`` for the discs' others).
     bound : float
-        Every eigenvalue not computed has ``Re lambda <= bound`` (``nan`` when the ``k``
-        computed ones do not leave a radius below ``1 / (1 + tol)``: raise ``k``).
+        Every eigenvalue with ``|Im lambda| <= band`` has ``Re lambda <= bound`` (``nan``
+        unless ``certified``).
+    band : float
+        ``R``: the band ``|Im lambda| <= R`` the discs cover.
+    half_width : float
+        ``delta``: the strip ``-delta <= Re lambda <= delta`` of the band lies in the
+        discs.
+    discs : int
+        Shift-and-invert discs along the axis (one factorization each).
+    failure : str
+        Why the result is not certified (empty if it is).
     sigma : float
         The Cayley pole of the converged run.
     tol : float
     solves : int
-        Shifted solves (matrix-vector products with ``T``) of the Arnoldi run.
+        Shifted solves (matrix-vector products with ``T``) of the Cayley run.
     factorizations : int
-        New factorizations, including those of refinements.
+        New factorizations, including those of the discs and of refinements.
     seconds : float
     """
 
     stable: bool
+    certified: bool
     unstable: ComplexArray
     eigenvalues: ComplexArray
     residuals: Array
     bound: float
+    band: float
+    half_width: float
+    discs: int
+    failure: str
     sigma: float
     tol: float
     solves: int
@@ -132,13 +148,13 @@ class StabilityResult:
     def rightmost(self) -> complex:
         """The computed eigenvalue of largest real part.
 
-        The rightmost of the spectrum when it is unstable or near a ``near`` point;
-        otherwise only ``bound`` holds for the eigenvalues not computed.
+        The rightmost of the spectrum in the band when the result is certified (or
+        when the pencil is unstable).
         """
         return complex(self.eigenvalues[0])
 
     def resolution(self, lam: complex) -> float:
-        """Smallest ``Re lambda`` at eigenvalue ``lam`` that the test is sure to see."""
+        """Smallest ``Re lambda`` at eigenvalue ``lam`` that the Cayley test is sure to see."""
         return self.tol * abs(complex(lam) - self.sigma) ** 2 / (2 * self.sigma)
 
 
@@ -193,12 +209,18 @@ def stability(
     ncv: int | Sequence[int] = (80, 160),
     tol: float = 1e-4,
     maxiter: int = 30,
+    band: float = 1e5,
+    disc_size: int = 8,
+    max_discs: int = 200,
     seed: int = 0,
+    certify: bool = True,
+    fresh: bool = False,
 ) -> StabilityResult:
     """Find every eigenvalue of the pencil right of the imaginary axis, or show none is.
 
-    Arnoldi on the Cayley transform (module docstring, which states what "stable"
-    guarantees and what it cannot).
+    Arnoldi on the Cayley transform, and shift-and-invert discs covering the band
+    ``|Im lambda| <= band`` of the axis (module docstring, which states what "stable"
+    certifies).
 
     Parameters
     ----------
@@ -215,8 +237,7 @@ def stability(
         Points near which the rightmost eigenvalues are expected (for the cylinder
         wake ``0`` and ``0.5 + 11j``, the shedding mode): the two eigenvalues nearest
         each are computed by shift-and-invert Arnoldi (one more factorization each)
-        and join the result, so that `StabilityResult.rightmost` is the value of the
-        rightmost eigenvalue and not only a stable bound.
+        and join the result.
     k : int, optional
         Eigenvalues of largest ``|mu|`` to converge.
     ncv : int or sequence of int, optional
@@ -225,13 +246,27 @@ def stability(
         fine meshes: at mesh level 4 a basis of 40 converged at no ``sigma`` in 30
         restarts, 80 did in 1,077 solves; at level 2, 40 took 567 solves and 80 took 651.
     tol : float, optional
-        ARPACK's relative tolerance on ``mu``; it sets the resolution.
+        ARPACK's relative tolerance on ``mu``; it sets the Cayley test's resolution.
     maxiter : int, optional
         ARPACK restarts per ``sigma``: a pole at which Arnoldi converges slowly gives way
         to the next (on lightly damped oscillators 100 needed about 4,000 solves, 10
         only 72).
+    band : float, optional
+        ``R``: the band ``|Im lambda| <= R`` that the discs cover (in the units of the
+        pencil: angular frequencies).  Choose it above every frequency that matters;
+        the discs grow where the spectrum is far from the axis, so a wide band costs
+        few discs beyond the spectrum.
+    disc_size : int, optional
+        Eigenvalues per disc: larger discs, fewer factorizations, more solves each.
+    max_discs : int, optional
+        Discs before the cover gives up (the result is then not certified).
     seed : int, optional
-        Seed of the random start vector.
+        Seed of the random start vectors.
+    certify : bool, optional
+        Raise `UncertifiedError` (carrying the result) if a stable verdict cannot be
+        certified; False returns the result with ``certified`` False instead.
+    fresh : bool, optional
+        Test afresh instead of returning a kept result (to time the test).
 
     Returns
     -------
@@ -240,10 +275,14 @@ def stability(
     Raises
     ------
     ValueError
-        For a ``sigma`` that is not positive and finite, or bad ``k``, ``ncv``, ``tol``.
+        For a ``sigma`` that is not positive and finite, or bad ``k``, ``ncv``, ``tol``,
+        ``band``.
     numpy.linalg.LinAlgError
         If ARPACK converges with no ``ncv`` at no ``sigma`` (raise ``maxiter`` or
         ``ncv``, or give other ``sigma``): an unconverged run certifies nothing.
+    UncertifiedError
+        If no eigenvalue right of the axis was found but the discs did not cover the
+        band (``certify``): the message says why and what to change.
 
     Notes
     -----
@@ -271,15 +310,25 @@ def stability(
     near = tuple(complex(z) for z in near)
     if not all(np.isfinite(z) for z in near):
         raise ValueError(f"near must hold finite points, got {near}")
-    options = (sigmas, near, k, bases, tol, check_count(maxiter, "maxiter"), seed)
+    if not (isinstance(band, numbers.Real) and np.isfinite(band) and band >= 0):
+        raise ValueError(f"band must be a finite frequency >= 0, got {band!r}")
+    cover = (float(band), check_count(disc_size, "disc_size"), check_count(max_discs, "max_discs"))
+    options = (sigmas, near, k, bases, tol, check_count(maxiter, "maxiter"), cover, seed)
     key = (fingerprint(pencil), options)
-    if key in _TESTED:
+    if key in _TESTED and not fresh:
         _TESTED.move_to_end(key)
     else:
         _TESTED[key] = _stability(pencil, *options)
         if len(_TESTED) > 64:
             _TESTED.popitem(last=False)
-    return _TESTED[key]
+    result = _TESTED[key]
+    if certify and not result.certified:
+        raise UncertifiedError(
+            f"stability: no eigenvalue right of the imaginary axis was found, but that is "
+            f"not certified: {result.failure}",
+            result,
+        )
+    return result
 
 
 def _dominant(pencil, sigmas, k, bases, tol, maxiter, seed, counter):
@@ -323,7 +372,7 @@ def _dominant(pencil, sigmas, k, bases, tol, maxiter, seed, counter):
     )
 
 
-def _stability(pencil, sigmas, near, k, bases, tol, maxiter, seed):  # noqa: D103 (stability)
+def _stability(pencil, sigmas, near, k, bases, tol, maxiter, cover, seed):  # noqa: D103 (stability)
     start = time.perf_counter()
     factorizations0 = pencil.factorizations
     counter = [0]
@@ -334,21 +383,50 @@ def _stability(pencil, sigmas, near, k, bases, tol, maxiter, seed):  # noqa: D10
     for j in np.flatnonzero((lam.real >= -_ON_AXIS * np.abs(lam)) | (np.abs(mu) > 1 + tol)):
         guess = lam[j] if lam[j].real >= 0 else sigma * (mu[j] + 1) / (mu[j] - 1)
         lam[j], residuals[j] = _refine(pencil, lam[j], residuals[j], guess)
+    band, disc_size, max_discs = cover
+    resolution = lambda y: tol * (y**2 + sigma**2) / (2 * sigma)  # noqa: E731 (_uncovered)
+    if pencil.n <= bases[0] + 1:  # every eigenvalue is known
+        axis = AxisCover((Disc(0.0, np.inf, np.zeros(0, complex)),), band, "")
+    else:
+        axis = cover_axis(
+            lambda w: nearest_eigenvalues(
+                shift_invert_operator(pencil, 1j * w if w else 0.0), w, disc_size, seed=seed
+            ),
+            band,
+            height=lambda y: 2 * resolution(y),
+            max_discs=max_discs,
+        )
+    found = axis.eigenvalues  # Im >= 0: with a real pencil's conjugates
+    found = np.concatenate([found, found[found.imag > 0].conj()])
+    found = found[distinct([lam, found])[lam.size :] - lam.size]  # those Cayley missed
+    errors = np.full(found.size, np.nan)
+    for j in np.flatnonzero(found.real >= -_ON_AXIS * np.abs(found)):
+        found[j], errors[j] = _refine(pencil, found[j], np.inf, found[j])
+    lam, residuals = np.concatenate([lam, found]), np.concatenate([residuals, errors])
     for point in near if pencil.n > bases[0] + 1 else ():  # a small pencil's are all computed
         values, errors = _near(pencil, point)
-        lam, residuals = np.concatenate([lam, values]), np.concatenate([residuals, errors])
+        new = distinct([lam, values])[lam.size :] - lam.size
+        lam = np.concatenate([lam, values[new]])
+        residuals = np.concatenate([residuals, errors[new]])
     order = np.argsort(-lam.real, kind="stable")
     lam, residuals = lam[order], residuals[order]
-    # ARPACK's k are the largest moduli to within tol: the others are below radius.
-    radius = float(np.min(np.abs(mu))) * (1 + tol)
-    bound = -sigma * (1 - radius) / (1 + radius) if radius < 1 else np.nan
     unstable = lam[lam.real >= -_ON_AXIS * np.abs(lam)]
+    failure = _uncovered(axis, sigma, tol)
+    bound = np.nan
+    if not failure:
+        in_band = lam[np.abs(lam.imag) <= band]
+        bound = max(-axis.half_width(), float(in_band.real.max()) if in_band.size else -np.inf)
     result = StabilityResult(
         stable=unstable.size == 0,
+        certified=unstable.size > 0 or not failure,
         unstable=unstable,
         eigenvalues=lam,
         residuals=residuals,
         bound=float(bound),
+        band=band,
+        half_width=axis.half_width() if axis.complete else 0.0,
+        discs=len(axis.discs),
+        failure=failure if unstable.size == 0 else "",
         sigma=sigma,
         tol=tol,
         solves=counter[0],
@@ -356,15 +434,40 @@ def _stability(pencil, sigmas, near, k, bases, tol, maxiter, seed):  # noqa: D10
         seconds=time.perf_counter() - start,
     )
     logger.info(
-        "stability (sigma %g): %s, rightmost %.6g%+.6gj, %d solves, %.1f s",
+        "stability (sigma %g, %d discs to %g): %s%s, rightmost %.6g%+.6gj, %d solves, %.1f s",
         sigma,
+        result.discs,
+        band,
         "stable" if result.stable else f"{unstable.size} unstable",
+        "" if result.certified else " (not certified)",
         result.rightmost.real,
         result.rightmost.imag,
         result.solves,
         result.seconds,
     )
     return result
+
+
+def _uncovered(axis, sigma, tol):
+    """Why the discs and the Cayley test leave part of the band unseen ('' if they do not).
+
+    The discs must reach the band's end and, at every frequency ``y`` of it, be higher
+    than the Cayley test's resolution ``tol (y^2 + sigma^2) / (2 sigma)`` at ``i y``:
+    a convex function of ``y``, so it suffices at the frequencies of `AxisCover.heights`.
+    """
+    if axis.failure:
+        return f"the discs along the imaginary axis stopped: {axis.failure}"
+    y, h = axis.heights()
+    resolution = tol * (y**2 + sigma**2) / (2 * sigma)
+    short = np.flatnonzero(h < resolution)
+    if short.size:
+        j = short[np.argmax((resolution - h)[short])]
+        return (
+            f"at |Im lambda| = {y[j]:.6g} the discs reach only |Re lambda| <= {h[j]:.3g}, "
+            f"below the Cayley test's resolution {resolution[j]:.3g} there: raise disc_size, "
+            "lower tol or give a sigma near that frequency"
+        )
+    return ""
 
 
 def require_stable(pencil: Pencil, what: str = "the pencil", **options: Any) -> StabilityResult:

@@ -17,6 +17,7 @@ OLD_BASES = {
     "lowrank.linsolve.ConvergenceError": np.linalg.LinAlgError,
     "lowrank.results.UnstableSystemError": ValueError,
     "lowrank.hinf.HinfConvergenceError": RuntimeError,
+    "lowrank.results.UncertifiedError": RuntimeError,
     "fem.cache.CacheError": ValueError,
     "fem.steady.NewtonError": RuntimeError,
     "fem.timestepping.BlowUpError": FloatingPointError,
@@ -69,3 +70,36 @@ def test_old_import_locations_and_catching():
         raise CacheError("x.npz", "damaged")
     with pytest.raises(np.linalg.LinAlgError):
         raise ConvergenceError("stalled", None)
+
+
+def _fdm(n0=6):
+    from benchmarks.models import fdm_convection_diffusion
+
+    A, B, C = fdm_convection_diffusion(n0)
+    return lowrank.SparsePencil(None, A), B, C
+
+
+@pytest.mark.parametrize("trans", [True, False])
+def test_a_system_without_inputs_or_outputs_is_a_clear_error(trans):
+    pencil, B, C = _fdm()
+    n = pencil.n
+    no_inputs = r"B has shape \(36, 0\), no columns: a system has at least one input"
+    no_outputs = r"C has shape \(0, 36\), no rows: .* one output \(a row of C\)"
+    for solver in (lowrank.radi, lowrank.newton_adi):
+        if solver is lowrank.newton_adi and not trans:
+            continue  # Newton-ADI solves the control equation
+        with pytest.raises(ValueError, match=no_inputs):
+            solver(pencil, np.zeros((n, 0)), C, trans=trans)
+        with pytest.raises(ValueError, match=no_outputs):
+            solver(pencil, B, np.zeros((0, n)), trans=trans)
+    with pytest.raises(ValueError, match=no_inputs):
+        lowrank.lradi(pencil, np.zeros((n, 0)), trans=trans)
+    with pytest.raises(ValueError, match=no_inputs):
+        lowrank.riccati_residual(pencil, np.zeros((n, 1)), np.zeros((n, 0)), C, trans=trans)
+
+
+def test_a_factor_of_rank_zero_is_still_taken():
+    pencil, B, C = _fdm()
+    Z = np.zeros((pencil.n, 0))  # X = 0
+    constant = np.linalg.norm(B.T @ B)
+    assert lowrank.lyapunov_residual(pencil, Z, B, relative=False) == pytest.approx(constant)

@@ -86,7 +86,8 @@ def test_large_scale_matches_ab13dd(n, m, p, descriptor):
     E_ = np.eye(n) if E is None else E
     G_peak = C @ np.linalg.solve(1j * result.peak_frequency * E_ - A, B) + D
     assert np.linalg.norm(G_peak, 2) == pytest.approx(result.norm, rel=1e-10)
-    assert result.factorizations <= 40
+    own = result.factorizations - sum(test.factorizations for test in result.stability)
+    assert own <= 40  # the norm's; the stability test's discs come on top
     assert np.max(result.values) == result.norm
     # Singular vectors at the peak: G v = norm u.
     s = result.peak_frequency

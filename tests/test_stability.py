@@ -5,11 +5,11 @@ import pytest
 import scipy.linalg as sla
 import scipy.sparse as sp
 
-from benchmarks.models import mac_stokes
+from benchmarks.models import clustered_modes, mac_stokes
 from lowrank import lradi
 from lowrank.hinf import dense_hinf_norm, hinf_norm
 from lowrank.pencils import SaddlePointPencil, SparsePencil
-from lowrank.results import UnstableSystemError
+from lowrank.results import UncertifiedError, UnstableSystemError
 from lowrank.robust import Controller, closed_loop_eigenvalues, closed_loop_stability
 from lowrank.stability import require_stable, stability
 from lowrank.transfer import DescriptorSystem
@@ -52,8 +52,9 @@ def test_planted_unstable_modes_are_found(planted):
     result = stability(SparsePencil(None, sp.csr_matrix(dense)))
     expected = [z for z in planted for z in (z, np.conj(z)) if z.real >= 0]
     assert not result.stable
-    found = np.sort_complex(result.unstable)
-    assert found == pytest.approx(np.sort_complex(np.unique(expected)), abs=1e-8)
+    by_frequency = lambda z: (round(z.imag, 6), z.real)  # noqa: E731
+    found = sorted(result.unstable, key=by_frequency)
+    assert found == pytest.approx(sorted(set(expected), key=by_frequency), abs=1e-8)
 
 
 def test_stable_system_gets_a_bound_that_holds():
@@ -164,3 +165,50 @@ def test_small_saddle_point_pencil_leaves_out_its_infinite_eigenvalues():
     dense = sla.eigvals(Q.T @ A @ Q, Q.T @ E @ Q)
     assert result.stable and len(result.eigenvalues) == len(dense)
     assert _same_values(result.eigenvalues, dense)
+
+
+def _clustered(pairs, extra):
+    E, A, _, _ = clustered_modes(pairs, extra=extra)
+    return SparsePencil(E, A), sla.eigvals(A.toarray(), E.toarray())
+
+
+def test_a_lightly_damped_cluster_is_certified_with_its_rightmost_pair():
+    # ten pairs -1e-3 +- i w, w in [900, 1100], and one of damping ratio 1e-7 among them:
+    # the Cayley test alone cannot resolve them (resolution 5e-3 at |lambda| = 1000)
+    pencil, dense = _clustered(10, [-1e-4 + 1000.5j])
+    result = stability(pencil, fresh=True)
+    assert result.stable and result.certified and not result.failure
+    assert result.bound == pytest.approx(dense.real.max(), rel=1e-6)
+    assert abs(result.rightmost.imag) == pytest.approx(1000.5, rel=1e-9)
+    assert 0 < result.half_width and result.band == 1e5
+    # every eigenvalue in the covered strip was found
+    strip = dense[np.abs(dense.real) < result.half_width]
+    assert all(np.abs(result.eigenvalues - z).min() < 1e-6 * abs(z) for z in strip)
+
+
+def test_a_weakly_unstable_pair_in_a_cluster_is_found():
+    pencil, _ = _clustered(60, [1e-4 + 1000.5j])
+    result = stability(pencil, fresh=True)
+    assert not result.stable and result.certified
+    assert sorted(result.unstable.imag) == pytest.approx([-1000.5, 1000.5], rel=1e-9)
+    assert result.unstable.real == pytest.approx([1e-4, 1e-4], rel=1e-5)
+
+
+def test_a_cover_that_stops_short_is_an_error_carrying_the_result():
+    pencil, _ = _clustered(10, [-1e-4 + 1000.5j])
+    with pytest.raises(UncertifiedError, match="1 discs covered only") as caught:
+        stability(pencil, max_discs=1, fresh=True)
+    partial = caught.value.result
+    assert partial.stable and not partial.certified and np.isnan(partial.bound)
+    assert "raise max_discs" in partial.failure
+    uncertified = stability(pencil, max_discs=1, certify=False)
+    assert not uncertified.certified and uncertified.failure == partial.failure
+
+
+def test_a_kept_result_is_returned_unless_fresh():
+    pencil, _ = _clustered(5, [])
+    first = stability(pencil)
+    assert stability(pencil) is first
+    again = stability(pencil, fresh=True)
+    assert again is not first and again.solves == first.solves
+    assert stability(pencil) is again
