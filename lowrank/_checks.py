@@ -17,7 +17,14 @@ import numpy as np
 
 from ._typing import Array
 
-__all__ = ["SYSTEM_DIMENSIONS", "check_beta", "check_count", "check_factor", "check_tolerance"]
+__all__ = [
+    "SYSTEM_DIMENSIONS",
+    "check_band",
+    "check_beta",
+    "check_count",
+    "check_factor",
+    "check_tolerance",
+]
 
 #: The free dimensions of `check_factor` that count a system's inputs (``m``, the columns
 #: of ``B``) and outputs (``p``, the rows of ``C``): at least 1.
@@ -105,6 +112,19 @@ def check_count(value: int, name: str) -> int:
     if not (isinstance(value, numbers.Integral) and not isinstance(value, bool) and value >= 1):  # type: ignore[operator]
         raise ValueError(f"{name} must be a positive integer, got {value!r}")
     return int(value)
+
+
+def check_band(band: float) -> float:
+    """Return ``band``, the top of a frequency band ``[0, band]``, as a float.
+
+    Raises
+    ------
+    ValueError
+        Unless ``band`` is a finite real number >= 0.
+    """
+    if not (_is_real(band) and np.isfinite(band) and band >= 0):
+        raise ValueError(f"band must be a finite frequency >= 0, got {band!r}")
+    return float(band)
 
 
 def check_beta(beta: float, *, zero: bool = False) -> float:

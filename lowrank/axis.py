@@ -39,8 +39,11 @@ __all__ = ["AxisCover", "Disc", "cover_axis", "distinct", "nearest_eigenvalues"]
 
 logger = logging.getLogger(__name__)
 
+#: Arnoldi restarts per basis size in `nearest_eigenvalues`: where the eigenvalues crowd
+#: at one distance from the centre, a larger basis converges sooner than many restarts.
+RESTARTS = 100
 #: Operators up to this order get every eigenvalue, from as many solves (`nearest_eigenvalues`).
-DENSE_ORDER = 100
+DENSE_ORDER = 1000
 
 
 @dataclass(frozen=True)
@@ -185,7 +188,7 @@ def nearest_eigenvalues(
     Raises
     ------
     numpy.linalg.LinAlgError
-        If Arnoldi does not converge (with three basis sizes).
+        If Arnoldi does not converge (with three basis sizes, `RESTARTS` restarts each).
     """
     n = operator.shape[0]
     if n <= max(DENSE_ORDER, 2 * k + 2):  # every eigenvalue, from n solves
@@ -198,7 +201,14 @@ def nearest_eigenvalues(
     for ncv in bases:
         try:
             theta = spla.eigs(
-                operator, k=k, which="LM", ncv=ncv, tol=tol, v0=v0, return_eigenvectors=False
+                operator,
+                k=k,
+                which="LM",
+                ncv=ncv,
+                tol=tol,
+                maxiter=RESTARTS,
+                v0=v0,
+                return_eigenvectors=False,
             )
             break
         except spla.ArpackNoConvergence:

@@ -29,11 +29,12 @@ import scipy.linalg as sla
 import scipy.optimize as sopt
 import scipy.sparse.linalg as spla
 
-from ._checks import check_tolerance
+from ._checks import check_band, check_count, check_tolerance
 from ._typing import Array, Block
 from .eigs import rightmost_eigenvalues
 from .errors import WakecontrolError
-from .results import UnstableSystemError
+from .levelset import LevelCrossings, level_crossings
+from .results import UncertifiedError, UnstableSystemError
 from .stability import StabilityResult, require_stable
 from .transfer import DenseSystem, DescriptorSystem, SystemSum, sample_frequencies
 
@@ -543,6 +544,15 @@ class HinfResult:
         ``(w, reduced value, full value)`` per iteration.
     stability : tuple of StabilityResult
         The global stability test of each pencil (empty without ``check_stability``).
+    certified : bool
+        Whether ``sigma_max(G(i w)) < (1 + rtol) norm`` was shown for every ``w`` in
+        ``[0, band]``: the Hamiltonian pencil at that level has no eigenvalue on this
+        part of the axis (`lowrank.levelset`).  Only then is ``norm`` the H-inf norm to
+        ``rtol`` (on the band).
+    band : float
+        The frequencies ``0 <= w <= band`` the certificate covers (``nan`` without one).
+    crossings : LevelCrossings or None
+        The last level-set test (None without ``certify``).
     """
 
     norm: float
@@ -560,6 +570,9 @@ class HinfResult:
     converged: bool
     history: tuple[tuple[float, float, float], ...]
     stability: tuple[StabilityResult, ...] = ()
+    certified: bool = False
+    band: float = np.nan
+    crossings: LevelCrossings | None = None
 
 
 def _as_sum(G):
@@ -909,13 +922,20 @@ def _polish(samples, reduced, *, rtol, steps):
         logger.info("hinf polish: %.10g at w = %.10g", new[0].sigma_max, new[0].omega)
 
 
-def _hinf_result(samples, greedy, *, reduced_order, stability, seconds):
-    """The `HinfResult` at the best sample, or at infinity if ``sigma_max(D)`` is larger."""
+def _peak(samples):
+    """``(norm, w, u, v)``: the best sample, or infinity if ``sigma_max(D)`` is larger."""
     s = samples.best()
     norm, w, u, v = s.sigma_max, s.omega, s.U[:, 0], s.Vh[0].conj()
     U, sigma_d, Vh = np.linalg.svd(samples.G.D)
     if sigma_d.size and sigma_d[0] > norm:  # the supremum is approached at infinity
         norm, w, u, v = float(sigma_d[0]), np.inf, U[:, 0], Vh[0].conj()
+    return norm, w, u, v
+
+
+def _hinf_result(samples, greedy, *, reduced_order, stability, seconds, certificate):
+    """The `HinfResult` at `_peak`; ``certificate`` is ``(certified, band, crossings, n)``."""
+    norm, w, u, v = _peak(samples)
+    certified, band, crossings, factorizations = certificate
     ws, values = samples.ascending()
     return HinfResult(
         norm=norm,
@@ -928,12 +948,73 @@ def _hinf_result(samples, greedy, *, reduced_order, stability, seconds):
         relative_gap=greedy.relative_gap,
         reduced_order=reduced_order,
         iterations=greedy.iterations,
-        factorizations=samples.factorizations,
+        factorizations=samples.factorizations + factorizations,
         seconds=seconds,
         converged=greedy.converged,
         history=greedy.history,
         stability=stability,
+        certified=certified,
+        band=band,
+        crossings=crossings,
     )
+
+
+#: Level-set tests before `hinf_norm` gives up certifying: each one that finds a
+#: crossing samples it and resumes the greedy iteration from there.
+_CERTIFY_ROUNDS = 10
+
+
+def _reaches(sample, level, rtol):
+    """Whether a singular value of ``sample`` reaches ``level`` (to within ``rtol / 2``)."""
+    gaps = np.abs(sample.sigma - level)
+    return bool(sample.sigma.max() > level or gaps.min() <= 0.5 * rtol * level)
+
+
+def _certify(samples, greedy, iterate, *, rtol, band, pencils, **discs):
+    """Step 6 of `hinf_norm`: the level-set test at ``(1 + rtol) norm`` until it holds.
+
+    Every frequency where the Hamiltonian pencil has an eigenvalue near the axis is
+    sampled; where a singular value of ``G`` reaches the level there, the norm was too
+    low: the greedy iteration resumes (``iterate(samples)`` returns its `_Greedy`) from
+    the new samples and the test is repeated at the new level.  A candidate that does
+    not reach the level is an eigenvalue off the axis, near a peak below it.
+
+    Returns
+    -------
+    greedy : _Greedy
+    certificate : tuple
+        ``(certified, band, crossings, factorizations)`` for `_hinf_result`, the
+        factorizations those of the level-set tests.
+    """
+
+    def count():
+        return sum(int(P.factorizations) for P in pencils)
+
+    factorizations = 0  # of the level-set tests (the samples count theirs)
+    crossings = None
+    for _ in range(_CERTIFY_ROUNDS):
+        if not greedy.converged:
+            break
+        level = (1 + rtol) * _peak(samples)[0]
+        before = count()
+        crossings = level_crossings(samples.G, level, band, **discs)
+        factorizations += count() - before
+        if not crossings.cover.complete:
+            logger.info("hinf: level set at %.10g not covered: %s", level, crossings.cover.failure)
+            break
+        samples.sample(crossings.candidates)
+        reached = [w for w in crossings.candidates if _reaches(samples.nearest(w), level, rtol)]
+        logger.info(
+            "hinf: level set at %.10g, %d discs, %d candidates, %d reach it",
+            level,
+            len(crossings.cover.discs),
+            crossings.candidates.size,
+            len(reached),
+        )
+        if not reached:
+            return greedy, (True, float(band), crossings, factorizations)
+        greedy = iterate(samples)
+    return greedy, (False, float(band), crossings, factorizations)
 
 
 def hinf_norm(
@@ -948,6 +1029,10 @@ def hinf_norm(
     secondary_ratio: float = 0.5,
     polish_steps: int = 3,
     check_stability: bool | dict[str, Any] = True,
+    certify: bool = True,
+    band: float = 1e5,
+    disc_size: int = 8,
+    max_discs: int = 200,
     executor: Executor | None = None,
     workers: int | None = None,
     warn: bool = False,
@@ -979,6 +1064,12 @@ def hinf_norm(
        imaginary axis alone cannot tell: the open-loop cylinder wake's unstable pole
        sits at its largest sampled value), and at the end the reduced model's unstable
        poles re-checked on the full pencil.
+    6. Certificate: no eigenvalue of the Hamiltonian pencil at the level
+       ``(1 + rtol) norm`` on the axis in ``0 <= w <= band`` (`lowrank.levelset`:
+       shift-and-invert discs along the axis, the system's own solves).  A greedy
+       method alone can stop at a local maximum: on a cluster of lightly damped modes
+       it returned norms 4-7x too low.  Where a singular value of ``G`` reaches the
+       level, the norm was too low: the frequency is sampled and steps 3-4 resume.
 
     Parameters
     ----------
@@ -1007,6 +1098,15 @@ def hinf_norm(
         `lowrank.stability.stability`) and the Ritz test of the reduced model's unstable
         poles.  Only switch it off for a system known to be stable: the norm of an
         unstable one is meaningless.
+    certify : bool
+        Step 6; if it cannot certify the norm (the discs stop short of the band, or
+        crossings remain after 10 tests), raise `UncertifiedError` carrying the result.
+        False skips the test (``certified`` False).
+    band : float
+        The frequencies ``0 <= w <= band`` the certificate covers.
+    disc_size, max_discs : int
+        Eigenvalues per disc and discs of the certificate (as in
+        `lowrank.stability.stability`).
     executor : concurrent.futures.Executor, optional
         Batches of frequencies (seeds, secondary checks) are evaluated in parallel.
     workers : int, optional
@@ -1024,6 +1124,8 @@ def hinf_norm(
         If an eigenvalue on or right of the imaginary axis is found.
     HinfConvergenceError
         If not converged in ``maxiter`` iterations (carries ``.result``).
+    UncertifiedError
+        If converged but not certified (``certify``; carries ``.result``).
     ValueError
         For bad options.
     """
@@ -1034,6 +1136,11 @@ def hinf_norm(
         raise ValueError(f"directions must be >= 1, got {directions}")
     directions = min(int(directions), G.m, G.p)
     grid = _check_frequencies(frequencies)
+    band, disc_size, max_discs = (
+        check_band(band),
+        check_count(disc_size, "disc_size"),
+        check_count(max_discs, "max_discs"),
+    )
     pencils = list({id(t.pencil): t.pencil for _, t in G.terms}.values())
     # Step 5 comes first: an unstable system has no H-inf norm, and its samples on the
     # axis look like those of a stable one.
@@ -1054,21 +1161,38 @@ def hinf_norm(
     )
     samples.sample([0.0], batch=False)
     samples.sample(seeds)
+
     # Steps 3 and 4.
-    greedy = _subspace_iteration(
-        samples, rtol=rtol, maxiter=maxiter, secondary_ratio=secondary_ratio
-    )
-    reduced = samples.reduced()
-    if greedy.converged:
-        _polish(samples, reduced, rtol=rtol, steps=polish_steps)
+    def iterate(samples):
+        greedy = _subspace_iteration(
+            samples, rtol=rtol, maxiter=maxiter, secondary_ratio=secondary_ratio
+        )
+        if greedy.converged:
+            _polish(samples, samples.reduced(), rtol=rtol, steps=polish_steps)
+        return greedy
+
+    greedy = iterate(samples)
+    certificate = (False, np.nan, None, 0)
+    if certify:  # step 6
+        greedy, certificate = _certify(
+            samples,
+            greedy,
+            iterate,
+            rtol=rtol,
+            band=band,
+            pencils=pencils,
+            disc_size=disc_size,
+            max_discs=max_discs,
+        )
     if check_stability:
         _check_reduced_poles(samples.basis)
     result = _hinf_result(
         samples,
         greedy,
-        reduced_order=reduced.n,
+        reduced_order=samples.reduced().n,
         stability=stability,
         seconds=time.perf_counter() - t0,
+        certificate=certificate,
     )
     if not greedy.converged:
         message = (
@@ -1085,4 +1209,16 @@ def hinf_norm(
         if not warn:
             raise HinfConvergenceError(message, result)
         warnings.warn(message, RuntimeWarning, stacklevel=2)
+    elif certify and not result.certified:
+        crossings = result.crossings
+        why = (
+            crossings.cover.failure
+            if crossings is not None and not crossings.cover.complete
+            else f"singular values still reached (1 + rtol) norm after {_CERTIFY_ROUNDS} tests"
+        )
+        raise UncertifiedError(
+            f"hinf_norm: {result.norm:.10g} is a lower bound of the H-inf norm, not certified "
+            f"on 0 <= w <= {band:g}: {why}",
+            result,
+        )
     return result

@@ -66,7 +66,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse.linalg as spla
 
-from ._checks import check_count, check_tolerance
+from ._checks import check_band, check_count, check_tolerance
 from ._typing import Array, ComplexArray
 from .axis import AxisCover, Disc, cover_axis, distinct, nearest_eigenvalues
 from .eigs import rightmost_eigenvalues, shift_invert_operator
@@ -310,9 +310,11 @@ def stability(
     near = tuple(complex(z) for z in near)
     if not all(np.isfinite(z) for z in near):
         raise ValueError(f"near must hold finite points, got {near}")
-    if not (isinstance(band, numbers.Real) and np.isfinite(band) and band >= 0):
-        raise ValueError(f"band must be a finite frequency >= 0, got {band!r}")
-    cover = (float(band), check_count(disc_size, "disc_size"), check_count(max_discs, "max_discs"))
+    cover = (
+        check_band(band),
+        check_count(disc_size, "disc_size"),
+        check_count(max_discs, "max_discs"),
+    )
     options = (sigmas, near, k, bases, tol, check_count(maxiter, "maxiter"), cover, seed)
     key = (fingerprint(pencil), options)
     if key in _TESTED and not fresh:

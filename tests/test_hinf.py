@@ -269,12 +269,12 @@ def test_response_and_difference_evaluation():
 def test_executor_gives_the_serial_result():
     rng = np.random.default_rng(8)
     A, B, C, D, E = oscillators(rng, 60, 2, 2)
-    # without the stability test, whose result the second call would find kept
-    serial = hinf_norm(sparse_system(A, B, C, D, E), rtol=1e-8, check_stability=False)
+    # without the stability test, whose result the second call would find kept, and the
+    # certificate, whose discs reuse the serial samples' factorizations
+    options = {"rtol": 1e-8, "check_stability": False, "certify": False}
+    serial = hinf_norm(sparse_system(A, B, C, D, E), **options)
     with ProcessPoolExecutor(2) as executor:
-        parallel = hinf_norm(
-            sparse_system(A, B, C, D, E), rtol=1e-8, executor=executor, check_stability=False
-        )
+        parallel = hinf_norm(sparse_system(A, B, C, D, E), executor=executor, **options)
     assert parallel.norm == serial.norm
     assert parallel.peak_frequency == serial.peak_frequency
     np.testing.assert_array_equal(parallel.frequencies, serial.frequencies)

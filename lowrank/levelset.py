@@ -1,0 +1,165 @@
+r"""The level-set certificate of an H-inf norm: no crossing of a level on the axis.
+
+For a stable real system ``G(s) = D + C (s E - A)^{-1} B`` and ``gamma > sigma_max(D)``,
+a singular value of ``G(i w)`` equals ``gamma`` exactly where ``i w`` is an eigenvalue of
+the Hamiltonian pencil of ``G`` at level ``gamma`` (Byers 1988; Boyd, Balakrishnan and
+Kabamba 1989).  Eliminating the inputs and outputs, that pencil is ``s K_E - K_A`` with
+state ``(x, w)`` of twice the order,
+
+.. math::
+
+    s \begin{bmatrix} E & \\ & -E^T \end{bmatrix}
+    - \begin{bmatrix} A & \\ & A^T \end{bmatrix}
+    + \begin{bmatrix} & B \\ C^T & \end{bmatrix} \Gamma^{-1}
+      \begin{bmatrix} C & \\ & B^T \end{bmatrix},
+    \qquad
+    \Gamma = \begin{bmatrix} \gamma I & D \\ D^T & \gamma I \end{bmatrix},
+
+and its shift-and-invert operator at ``i w`` needs only the solves of the system's own
+pencil at ``i w`` (one factorization, its transposed solves conjugated) and a
+``(p + m)``-square matrix, by the Sherman-Morrison-Woodbury formula:
+`hamiltonian_operator`.  So the discs of `lowrank.axis.cover_axis` find every
+eigenvalue of this pencil near the axis in a band ``0 <= w <= R``; if none is a
+crossing, ``sigma_max(G(i w)) < gamma`` on the whole band, since it is below
+``gamma`` at ``w = 0``.  `level_crossings` returns the cover and the frequencies where
+a crossing may be.
+
+Sums of systems (`lowrank.transfer.SystemSum`) are realized on the block-diagonal
+pencil of their terms, the signs taken into ``C``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as sla
+import scipy.sparse.linalg as spla
+
+from ._typing import Array
+from .axis import AxisCover, cover_axis, nearest_eigenvalues
+from .transfer import SystemSum
+
+__all__ = ["LevelCrossings", "hamiltonian_operator", "level_crossings"]
+
+#: An eigenvalue with ``|Re lambda| <= ON_AXIS |lambda|`` may be a crossing of the axis:
+#: its frequency is checked on the system itself.
+ON_AXIS = 1e-4
+
+
+def hamiltonian_operator(G: SystemSum, gamma: float, omega: float) -> spla.LinearOperator:
+    """``z -> (K_A - i omega K_E)^{-1} K_E z`` of the Hamiltonian pencil (module docstring).
+
+    Parameters
+    ----------
+    G : SystemSum
+        Real terms; ``z = (x, w)`` stacks the states of every term twice.
+    gamma : float
+        The level, above ``sigma_max(D)``.
+    omega : float
+        The shift ``i omega``; it must not be an eigenvalue of a term's pencil.
+
+    Returns
+    -------
+    LinearOperator, (2 N, 2 N) complex
+        ``N`` the sum of the terms' orders.
+    """
+    shift = -1j * omega if omega else 0.0  # solve_shifted(shift) solves A - i omega E
+    pencils = [term.pencil for _, term in G.terms]
+    cuts = np.cumsum([P.n for P in pencils])[:-1]
+    N = sum(P.n for P in pencils)
+
+    def blockwise(operation, X):
+        """``operation(pencil, block)`` on each term's block of the rows of ``X``."""
+        blocks = zip(pencils, np.split(X, cuts), strict=True)
+        return np.concatenate([operation(P, x) for P, x in blocks])
+
+    def resolvent(X):
+        """``(i omega E - A)^{-1} X``."""
+        return blockwise(lambda P, x: -P.solve_shifted(shift, x), X)
+
+    def adjoint_resolvent(X):
+        """``(-i omega E - A)^{-T} X``: the transposed solve at ``i omega``, conjugated."""
+        return blockwise(lambda P, x: -np.conj(P.solve_shifted(shift, np.conj(x), True)), X)
+
+    B = np.concatenate([term.B for _, term in G.terms])  # (N, m)
+    C = np.concatenate([sign * term.C for sign, term in G.terms], axis=1)  # (p, N)
+    P, Q = resolvent(B), adjoint_resolvent(C.T)  # (N, m), (N, p)
+    G0 = G.D + C @ P
+    p, m = G0.shape
+    K = sla.lu_factor(np.block([[gamma * np.eye(p), G0], [G0.conj().T, gamma * np.eye(m)]]))
+
+    def matvec(z):
+        x, w = np.split(np.asarray(z, dtype=complex).reshape(-1), 2)
+        X = resolvent(blockwise(lambda P, x: P.apply_E(x), x))
+        W = adjoint_resolvent(blockwise(lambda P, w: -P.apply_E(w, True), w))
+        c = sla.lu_solve(K, np.concatenate([C @ X, B.T @ W]))
+        # (K_A - s K_E)^{-1} = -(s K_E - K_A)^{-1}, the latter by Sherman-Morrison-Woodbury
+        return -np.concatenate([X - P @ c[p:], W - Q @ c[:p]])
+
+    return spla.LinearOperator((2 * N, 2 * N), matvec=matvec, dtype=complex)
+
+
+@dataclass(frozen=True)
+class LevelCrossings:
+    """Result of `level_crossings`.
+
+    Attributes
+    ----------
+    gamma : float
+    cover : AxisCover
+        The Hamiltonian pencil's discs along ``0 <= w <= band``.
+    candidates : (c,) ndarray
+        Frequencies ``w >= 0`` in the band of eigenvalues within ``ON_AXIS`` of the
+        axis: where ``sigma_max(G(i w))`` may reach ``gamma``, ascending.
+    """
+
+    gamma: float
+    cover: AxisCover
+    candidates: Array
+
+
+def level_crossings(
+    G: SystemSum,
+    gamma: float,
+    band: float,
+    *,
+    disc_size: int = 8,
+    max_discs: int = 200,
+    tol: float = 1e-10,
+    seed: int = 0,
+) -> LevelCrossings:
+    """Where on ``0 <= w <= band`` a singular value of ``G(i w)`` may equal ``gamma``.
+
+    Parameters
+    ----------
+    G : SystemSum
+    gamma : float
+        Above ``sigma_max(D)``.
+    band : float
+    disc_size, max_discs, seed : int, optional
+        As in `lowrank.stability.stability`.
+    tol : float, optional
+        ARPACK's relative tolerance: the frequencies of crossings are accurate to about
+        ``tol`` times the distance to a disc's centre.
+
+    Returns
+    -------
+    LevelCrossings
+        With no candidates and a complete cover, ``sigma_max(G(i w)) < gamma`` on the
+        band (given that it is at ``w = 0``).
+    """
+    cover = cover_axis(
+        lambda w: nearest_eigenvalues(
+            hamiltonian_operator(G, gamma, w), w, disc_size, tol=tol, seed=seed
+        ),
+        band,
+        max_discs=max_discs,
+    )
+    lam = cover.eigenvalues
+    near_axis = np.abs(lam.real) <= ON_AXIS * np.abs(lam)
+    candidates: list[float] = []  # each once (a crossing is found from both sides)
+    for w in np.sort(np.abs(lam[near_axis].imag)):
+        if w <= band and (not candidates or w - candidates[-1] > 1e-9 * max(w, 1.0)):
+            candidates.append(float(w))
+    return LevelCrossings(float(gamma), cover, np.array(candidates))
