@@ -398,8 +398,8 @@ def _stability(pencil, sigmas, near, k, bases, tol, maxiter, cover, seed):  # no
             height=lambda y: 2 * resolution(y),
             max_discs=max_discs,
         )
-    found = axis.eigenvalues  # Im >= 0: with a real pencil's conjugates
-    found = np.concatenate([found, found[found.imag > 0].conj()])
+    found = axis.eigenvalues  # those of Im >= 0 with a real pencil's conjugates
+    found = np.concatenate([found, found.conj()])[distinct([found, found.conj()])]
     found = found[distinct([lam, found])[lam.size :] - lam.size]  # those Cayley missed
     errors = np.full(found.size, np.nan)
     for j in np.flatnonzero(found.real >= -_ON_AXIS * np.abs(found)):

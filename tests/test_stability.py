@@ -5,7 +5,7 @@ import pytest
 import scipy.linalg as sla
 import scipy.sparse as sp
 
-from benchmarks.models import clustered_modes, mac_stokes
+from benchmarks.models import clustered_modes, fdm_convection_diffusion, mac_stokes
 from lowrank import lradi
 from lowrank.hinf import dense_hinf_norm, hinf_norm
 from lowrank.pencils import SaddlePointPencil, SparsePencil
@@ -65,7 +65,7 @@ def test_stable_system_gets_a_bound_that_holds():
     lam = np.linalg.eigvals(dense)
     computed = np.abs(lam[:, None] - result.eigenvalues[None, :]).min(axis=1) < 1e-6
     assert result.bound < 0
-    assert lam[~computed].real.max() <= result.bound
+    assert np.all(lam[~computed].real <= result.bound)  # none left out at n = 200
 
 
 def test_index2_pencil_on_ker_J():
@@ -195,7 +195,8 @@ def test_a_weakly_unstable_pair_in_a_cluster_is_found():
 
 
 def test_a_cover_that_stops_short_is_an_error_carrying_the_result():
-    pencil, _ = _clustered(10, [-1e-4 + 1000.5j])
+    A, _, _ = fdm_convection_diffusion(40)  # n = 1,600: discs by Arnoldi
+    pencil = SparsePencil(None, A)
     with pytest.raises(UncertifiedError, match="1 discs covered only") as caught:
         stability(pencil, max_discs=1, fresh=True)
     partial = caught.value.result
