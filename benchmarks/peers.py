@@ -670,9 +670,10 @@ def bench_index1(*, tol, buses, pymess, timeout=None):
 def _hinf_error(system, A_r, E_r, B_r, C_r):
     """``||G - G_r||_Hinf`` of a reduced model by `lowrank.hinf.hinf_norm` (`HINF_RTOL`).
 
-    Returns the norm and whether hinf_norm converged (if not, the norm is its lower bound).
+    Returns the norm and whether hinf_norm converged and certified it (if not, the norm
+    is a lower bound).
     """
-    from lowrank import SparsePencil
+    from lowrank import SparsePencil, UncertifiedError
     from lowrank.hinf import HinfConvergenceError, hinf_norm
     from lowrank.transfer import DescriptorSystem
 
@@ -680,7 +681,7 @@ def _hinf_error(system, A_r, E_r, B_r, C_r):
     reduced = DescriptorSystem(SparsePencil(E_r, sp.csr_matrix(A_r)), B_r, C_r)
     try:
         return float(hinf_norm(system - reduced, rtol=HINF_RTOL).norm), True
-    except HinfConvergenceError as err:
+    except (HinfConvergenceError, UncertifiedError) as err:
         print(f"  hinf_norm: {err}")
         return float(err.result.norm), False
 

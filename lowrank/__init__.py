@@ -14,6 +14,7 @@ from .results import (
     ConvergenceWarning,
     LyapunovResult,
     RiccatiResult,
+    UncertifiedError,
     UnstableSystemError,
 )
 from .second_order import SecondOrderPencil
@@ -41,6 +42,7 @@ __all__ = [
     "RiccatiResult",
     "ConvergenceError",
     "ConvergenceWarning",
+    "UncertifiedError",
     "UnstableSystemError",
     "WakecontrolError",
     "require_stable",
