@@ -634,13 +634,15 @@ def _stability_and_poles(pencils, check_stability, *, eigenvalues):
     return stability, lam, factorizations() - before
 
 
-def _seeds(lam, grid, *, grid_points, pole_seeds):
+def _seeds(lam, grid, *, grid_points, pole_seeds, poles=()):
     """Return the seed frequencies and the floor below which a frequency is the origin.
 
     Parameters
     ----------
     lam : (k,) complex ndarray
         Eigenvalues of the pencils near the origin.
+    poles : sequence of complex ndarray
+        More eigenvalues (of the stability tests, along the axis), for the pole seeds.
     grid : (g,) ndarray or None
         Given seed frequencies; None for a log grid from ``|lambda_min| / 10`` to
         ``1e3 |lambda_max|`` with ``grid_points`` points.
@@ -653,7 +655,8 @@ def _seeds(lam, grid, *, grid_points, pole_seeds):
         ascending, without duplicates.
     w_floor : float
     """
-    complex_lam = lam[lam.imag > 0]
+    known = np.concatenate([lam, *poles])
+    complex_lam = known[(known.imag > 0) & (known.real < 0)]
     damping = np.abs(complex_lam.real) / np.abs(complex_lam)
     pole_w = np.abs(complex_lam[np.argsort(damping)][:pole_seeds].imag)
     if grid is None:
@@ -1023,7 +1026,7 @@ def hinf_norm(
     rtol: float = 1e-6,
     frequencies: npt.ArrayLike | None = None,
     grid_points: int = 8,
-    pole_seeds: int = 4,
+    pole_seeds: int = 10,
     directions: int = 2,
     maxiter: int = 50,
     secondary_ratio: float = 0.5,
@@ -1031,7 +1034,7 @@ def hinf_norm(
     check_stability: bool | dict[str, Any] = True,
     certify: bool = True,
     band: float = 1e5,
-    disc_size: int = 8,
+    disc_size: int = 16,
     max_discs: int = 200,
     executor: Executor | None = None,
     workers: int | None = None,
@@ -1082,7 +1085,8 @@ def hinf_norm(
     grid_points : int
         Points of the default log grid (from ``|lambda_min| / 10`` to ``1e3 |lambda|``).
     pole_seeds : int
-        Number of lightly damped eigenvalues near the origin whose imaginary parts seed.
+        Number of least damped eigenvalues (near the origin, and those the stability
+        tests found along the axis) whose imaginary parts seed.
     directions : int
         Leading singular directions interpolated per sample (``min(m, p)``: whole blocks).
         One direction is the cheapest Hermite interpolation of ``sigma_max`` but misses
@@ -1105,8 +1109,8 @@ def hinf_norm(
     band : float
         The frequencies ``0 <= w <= band`` the certificate covers.
     disc_size, max_discs : int
-        Eigenvalues per disc and discs of the certificate (as in
-        `lowrank.stability.stability`).
+        Eigenvalues per disc and discs of the certificate
+        (`lowrank.levelset.level_crossings`).
     executor : concurrent.futures.Executor, optional
         Batches of frequencies (seeds, secondary checks) are evaluated in parallel.
     workers : int, optional
@@ -1150,7 +1154,8 @@ def hinf_norm(
         eigenvalues=bool(check_stability or (pole_seeds and grid is None)),
     )
     # Steps 1 and 2: the seeds' samples start the bases.
-    seeds, w_floor = _seeds(lam, grid, grid_points=grid_points, pole_seeds=pole_seeds)
+    poles = [test.eigenvalues for test in stability]
+    seeds, w_floor = _seeds(lam, grid, grid_points=grid_points, pole_seeds=pole_seeds, poles=poles)
     samples = _Samples(
         G,
         directions=directions,

@@ -124,12 +124,17 @@ def level_crossings(
     gamma: float,
     band: float,
     *,
-    disc_size: int = 8,
+    disc_size: int = 16,
     max_discs: int = 200,
-    tol: float = 1e-10,
+    tol: float = 1e-6,
     seed: int = 0,
 ) -> LevelCrossings:
     """Where on ``0 <= w <= band`` a singular value of ``G(i w)`` may equal ``gamma``.
+
+    The discs are computed to ``tol``; each eigenvalue near the axis is then refined
+    by shift-and-invert Arnoldi at its own frequency (its two nearest eigenvalues, to
+    ``1e-12``), so that a candidate's frequency is accurate to about ``1e-12`` times its
+    distance to the next eigenvalue: a crossing sampled there shows the level.
 
     Parameters
     ----------
@@ -137,11 +142,14 @@ def level_crossings(
     gamma : float
         Above ``sigma_max(D)``.
     band : float
-    disc_size, max_discs, seed : int, optional
+    disc_size : int, optional
+        Eigenvalues per disc (the Hamiltonian's come in pairs ``lambda, -conj(lambda)``
+        at one distance from every point of the axis: 16 gives the radius of 8 of the
+        system's poles).
+    max_discs, seed : int, optional
         As in `lowrank.stability.stability`.
     tol : float, optional
-        ARPACK's relative tolerance: the frequencies of crossings are accurate to about
-        ``tol`` times the distance to a disc's centre.
+        ARPACK's relative tolerance of the discs.
 
     Returns
     -------
@@ -149,17 +157,24 @@ def level_crossings(
         With no candidates and a complete cover, ``sigma_max(G(i w)) < gamma`` on the
         band (given that it is at ``w = 0``).
     """
-    cover = cover_axis(
-        lambda w: nearest_eigenvalues(
-            hamiltonian_operator(G, gamma, w), w, disc_size, tol=tol, seed=seed
-        ),
-        band,
-        max_discs=max_discs,
-    )
+
+    def nearest(w, k=disc_size, tol=tol):
+        return nearest_eigenvalues(hamiltonian_operator(G, gamma, w), w, k, tol=tol, seed=seed)
+
+    cover = cover_axis(nearest, band, max_discs=max_discs)
     lam = cover.eigenvalues
-    near_axis = np.abs(lam.real) <= ON_AXIS * np.abs(lam)
+    refine = any(np.isfinite(d.radius) for d in cover.discs)  # else every one is exact
+    frequencies = []
+    for z in lam[np.abs(lam.real) <= ON_AXIS * np.abs(lam)]:
+        if refine:
+            try:
+                found = nearest(abs(z.imag), k=2, tol=1e-12).eigenvalues
+                z = found[np.argmin(np.abs(np.abs(found.imag) - abs(z.imag)))]
+            except np.linalg.LinAlgError:  # z is an eigenvalue to working precision
+                pass
+        frequencies.append(abs(z.imag))
     candidates: list[float] = []  # each once (a crossing is found from both sides)
-    for w in np.sort(np.abs(lam[near_axis].imag)):
+    for w in np.sort(frequencies):
         if w <= band and (not candidates or w - candidates[-1] > 1e-9 * max(w, 1.0)):
             candidates.append(float(w))
     return LevelCrossings(float(gamma), cover, np.array(candidates))

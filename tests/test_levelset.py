@@ -85,14 +85,16 @@ def _cluster(pairs, centre, damping, *, descriptor=False, m=2, p=2, extra=(), se
 
 def test_the_clustered_repro_comes_out_right_and_certified():
     # 10 pairs -1e-3 +- i w, w in [900, 1100], one pair -1e-4 +- 1000.5i (damping 1e-7):
-    # without the certificate the greedy method stopped at a norm over 1000x too low
+    # seeded by the grid alone, the greedy method stops at a norm over 1000x too low;
+    # the certificate finds the crossings of that level and resumes it from there
     G, dense = _cluster(10, 1000.0, -1e-3, extra=[-1e-4 + 1000.5j])
-    uncertified = hinf_norm(G, certify=False)
+    uncertified = hinf_norm(G, certify=False, pole_seeds=0)
     assert uncertified.norm < 0.5 * dense and not uncertified.certified
-    result = hinf_norm(G)
-    assert result.certified and result.band == 1e5
-    assert result.norm == pytest.approx(dense, rel=1e-6)
-    assert result.norm <= dense * (1 + 1e-9)  # attained: a lower bound
+    for pole_seeds in (0, 10):  # 10 (default): the stability test's poles seed too
+        result = hinf_norm(G, pole_seeds=pole_seeds)
+        assert result.certified and result.band == 1e5
+        assert result.norm == pytest.approx(dense, rel=1e-6)
+        assert result.norm <= dense * (1 + 1e-9)  # attained: a lower bound
 
 
 @pytest.mark.parametrize(
