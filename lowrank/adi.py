@@ -132,7 +132,8 @@ def lradi(
     ------
     ValueError
         For ``B`` of another shape, complex or non-finite, ``tol`` outside (0, 1) or a
-        ``maxiter`` that is not a positive integer.
+        ``maxiter`` that is not a positive integer; for ``B = 0`` (on ``ker J``), whose
+        solution is ``X = 0``.
     UnstableSystemError
         If the pencil has an eigenvalue on or right of the imaginary axis.
     ConvergenceError
@@ -141,6 +142,8 @@ def lradi(
     tol = check_tolerance(tol, "tol")
     maxiter = check_count(maxiter, "maxiter")
     W0 = pencil.project(check_factor(B, (pencil.n, "m"), "B"))
+    if not np.any(W0):
+        raise ValueError("the constant term is zero (after projection): X = 0 solves it")
     if check_stability:
         options = check_stability if isinstance(check_stability, dict) else {}
         require_stable(pencil, "the pencil of the Lyapunov equation", **options)

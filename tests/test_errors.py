@@ -103,3 +103,16 @@ def test_a_factor_of_rank_zero_is_still_taken():
     Z = np.zeros((pencil.n, 0))  # X = 0
     constant = np.linalg.norm(B.T @ B)
     assert lowrank.lyapunov_residual(pencil, Z, B, relative=False) == pytest.approx(constant)
+
+
+def test_a_zero_right_hand_side_is_answered_not_iterated():
+    pencil, B, C = _fdm()
+    for solve in (
+        lambda: lowrank.lradi(pencil, 0 * B),
+        lambda: lowrank.newton_adi(pencil, 0 * B, C),
+    ):
+        with pytest.raises(ValueError, match="the constant term is zero .* X = 0 solves it"):
+            solve()
+    # a zero B in the control equation leaves its Lyapunov equation in C: solved
+    result = lowrank.radi(pencil, 0 * B, C, trans=True)
+    assert lowrank.riccati_residual(pencil, result.Z, 0 * B, C, trans=True) < 1e-8
