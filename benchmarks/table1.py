@@ -97,8 +97,9 @@ OPTIONS = {"riccati_tol": 1e-10, "gamma_rtol": 1e-4, "hinf_rtol": 1e-6, "gamma_f
 #: 4: controller at gamma_factor * gamma_MG instead of gamma_factor * gamma_l;
 #: 5: the controller's pair solved afresh, not continued from the gamma search's;
 #: 6: closed_loop_stable from the global stability test, the controller's pair the
-#: search's again, continued, with the controller's order limited to what it resolves).
-_ROW_VERSION = 6
+#: search's again, continued, with the controller's order limited to what it resolves;
+#: 7: stability verdicts and H-inf norms certified on a band of the axis).
+_ROW_VERSION = 7
 
 
 def _row_path(model, l, options):
