@@ -680,7 +680,8 @@ def _hinf_error(system, A_r, E_r, B_r, C_r):
     E_r = None if E_r is None else sp.csr_matrix(E_r)
     reduced = DescriptorSystem(SparsePencil(E_r, sp.csr_matrix(A_r)), B_r, C_r)
     try:
-        return float(hinf_norm(system - reduced, rtol=HINF_RTOL).norm), True
+        result = hinf_norm(system - reduced, rtol=HINF_RTOL)
+        return float(result.norm), result.converged  # not at the terms' rounding level
     except (HinfConvergenceError, UncertifiedError) as err:
         print(f"  hinf_norm: {err}")
         return float(err.result.norm), False

@@ -16,6 +16,7 @@ r"""H-infinity norms of descriptor systems, small dense and large sparse.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 import warnings
@@ -553,6 +554,12 @@ class HinfResult:
         The frequencies ``0 <= w <= band`` the certificate covers (``nan`` without one).
     crossings : LevelCrossings or None
         The last level-set test (None without ``certify``).
+    rounding : float
+        For a sum of systems that did not converge because its norm is at the rounding
+        level of its terms (a model minus a reduction of it at full order): ``eps``
+        times the sum of the terms' ``sigma_max`` at the peak, of which ``norm`` is less
+        than `ROUNDING_NOISE` times; the norm is then known only to be that small
+        (``converged`` and ``certified`` False).  0 otherwise.
     """
 
     norm: float
@@ -573,6 +580,22 @@ class HinfResult:
     certified: bool = False
     band: float = np.nan
     crossings: LevelCrossings | None = None
+    rounding: float = 0.0
+
+
+#: A sum's norm below this many times its rounding level (`HinfResult.rounding`) is
+#: noise when the greedy iteration does not converge: `hinf_norm` returns it unconverged
+#: instead of raising.  The terms' solves lose digits to their condition: the difference
+#: of a random descriptor model and an orthogonally transformed copy came out 1.7e3 times
+#: the rounding level.
+ROUNDING_NOISE = 1e6
+
+
+def _rounding_level(G, w):
+    """``eps`` times the sum of the terms' ``sigma_max`` at ``i w`` (``D`` at infinity)."""
+    if not np.isfinite(w):
+        return _EPS * sum(np.linalg.norm(term.D, 2) for _, term in G.terms)
+    return _EPS * sum(abs(sign) * float(term.sigma_max([w])[0]) for sign, term in G.terms)
 
 
 def _as_sum(G):
@@ -1127,7 +1150,9 @@ def hinf_norm(
     UnstableSystemError
         If an eigenvalue on or right of the imaginary axis is found.
     HinfConvergenceError
-        If not converged in ``maxiter`` iterations (carries ``.result``).
+        If not converged in ``maxiter`` iterations (carries ``.result``), unless ``G``
+        is a sum whose norm is at the rounding level of its terms: then the result is
+        returned with ``rounding`` set.
     UncertifiedError
         If converged but not certified (``certify``; carries ``.result``).
     ValueError
@@ -1199,6 +1224,15 @@ def hinf_norm(
         seconds=time.perf_counter() - t0,
         certificate=certificate,
     )
+    if not greedy.converged and len(G.terms) > 1:
+        rounding = _rounding_level(G, result.peak_frequency)
+        if result.norm < ROUNDING_NOISE * rounding:
+            logger.info(
+                "hinf_norm: %.3g is at the rounding level %.3g of the terms: not converged",
+                result.norm,
+                rounding,
+            )
+            return dataclasses.replace(result, rounding=rounding)
     if not greedy.converged:
         message = (
             f"hinf_norm did not converge in {maxiter} iterations (relative gap "

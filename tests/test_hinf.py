@@ -10,6 +10,7 @@ from threadpoolctl import threadpool_limits
 from benchmarks.models import mac_stokes
 from lowrank.bt import balanced_truncation
 from lowrank.hinf import (
+    ROUNDING_NOISE,
     HinfConvergenceError,
     UnstableSystemError,
     _Basis,
@@ -377,3 +378,16 @@ def test_coprime_factor_difference_of_the_cylinder_wake_as_a_sum():
     block = hinf_norm(coprime_factor_error(pencil, B, C, result), rtol=1e-6, check_stability=False)
     assert as_sum.converged and block.converged
     assert as_sum.norm == pytest.approx(block.norm, rel=2e-6)
+
+
+def test_a_difference_at_rounding_level_returns_its_norm_with_that_level():
+    # a model minus an orthogonally transformed copy of itself: the norm is rounding noise
+    rng = np.random.default_rng(3)
+    A, B, C, D, E = oscillators(rng, 30, 2, 2)
+    Q, _ = np.linalg.qr(rng.standard_normal((30, 30)))
+    G = sparse_system(A, B, C, None, E)
+    copy = sparse_system(Q.T @ A @ Q, Q.T @ B, C @ Q, None, Q.T @ E @ Q)
+    result = hinf_norm(G - copy)
+    assert not result.converged and not result.certified
+    assert 0 < result.rounding and result.norm < ROUNDING_NOISE * result.rounding
+    assert result.rounding < 1e-12 * hinf_norm(G).norm
