@@ -163,18 +163,26 @@ def level_crossings(
 
     cover = cover_axis(nearest, band, max_discs=max_discs)
     lam = cover.eigenvalues
-    refine = any(np.isfinite(d.radius) for d in cover.discs)  # else every one is exact
-    frequencies = []
-    for z in lam[np.abs(lam.real) <= ON_AXIS * np.abs(lam)]:
-        if refine:
-            try:
-                found = nearest(abs(z.imag), k=2, tol=1e-12).eigenvalues
-                z = found[np.argmin(np.abs(np.abs(found.imag) - abs(z.imag)))]
-            except np.linalg.LinAlgError:  # z is an eigenvalue to working precision
-                pass
-        frequencies.append(abs(z.imag))
-    candidates: list[float] = []  # each once (a crossing is found from both sides)
-    for w in np.sort(frequencies):
-        if w <= band and (not candidates or w - candidates[-1] > 1e-9 * max(w, 1.0)):
-            candidates.append(float(w))
-    return LevelCrossings(float(gamma), cover, np.array(candidates))
+    # a crossing is found with its mirror -conj(lambda) and from both sides of a disc
+    frequencies = _once(np.abs(lam[np.abs(lam.real) <= ON_AXIS * np.abs(lam)].imag), 1e-6)
+    if any(np.isfinite(d.radius) for d in cover.discs):  # else every one is exact
+        frequencies = _once([_refined(nearest, w) for w in frequencies], 1e-9)
+    return LevelCrossings(float(gamma), cover, frequencies[frequencies <= band])
+
+
+def _refined(nearest, w):
+    """The frequency of the eigenvalue nearest ``i w``, to ``1e-12`` (``w`` if singular)."""
+    try:
+        found = nearest(w, k=2, tol=1e-12).eigenvalues
+    except np.linalg.LinAlgError:  # i w is an eigenvalue to working precision
+        return w
+    return float(abs(found[np.argmin(np.abs(np.abs(found.imag) - w))].imag))
+
+
+def _once(values, rtol):
+    """The sorted ``values``, one of each group closer than ``rtol max(v, 1)``."""
+    kept: list[float] = []
+    for v in np.sort(np.asarray(values, dtype=float)):
+        if not kept or v - kept[-1] > rtol * max(v, 1.0):
+            kept.append(float(v))
+    return np.array(kept)

@@ -155,7 +155,12 @@ class StabilityResult:
 
     def resolution(self, lam: complex) -> float:
         """Smallest ``Re lambda`` at eigenvalue ``lam`` that the Cayley test is sure to see."""
-        return self.tol * abs(complex(lam) - self.sigma) ** 2 / (2 * self.sigma)
+        return float(_resolution(complex(lam), self.sigma, self.tol))
+
+
+def _resolution(lam, sigma, tol):
+    """The Cayley test's resolution ``tol |lam - sigma|^2 / (2 sigma)`` (vectorized)."""
+    return tol * np.abs(lam - sigma) ** 2 / (2 * sigma)
 
 
 def _cayley_operator(pencil, sigma, counter):
@@ -386,8 +391,8 @@ def _stability(pencil, sigmas, near, k, bases, tol, maxiter, cover, seed):  # no
         guess = lam[j] if lam[j].real >= 0 else sigma * (mu[j] + 1) / (mu[j] - 1)
         lam[j], residuals[j] = _refine(pencil, lam[j], residuals[j], guess)
     band, disc_size, max_discs = cover
-    resolution = lambda y: tol * (y**2 + sigma**2) / (2 * sigma)  # noqa: E731 (_uncovered)
-    if pencil.n <= bases[0] + 1:  # every eigenvalue is known
+    small = pencil.n <= bases[0] + 1  # every eigenvalue is known
+    if small:
         axis = AxisCover((Disc(0.0, np.inf, np.zeros(0, complex)),), band, "")
     else:
         axis = cover_axis(
@@ -395,7 +400,7 @@ def _stability(pencil, sigmas, near, k, bases, tol, maxiter, cover, seed):  # no
                 shift_invert_operator(pencil, 1j * w if w else 0.0), w, disc_size, seed=seed
             ),
             band,
-            height=lambda y: 2 * resolution(y),
+            height=lambda y: 2 * _resolution(1j * y, sigma, tol),
             max_discs=max_discs,
         )
     found = axis.eigenvalues  # those of Im >= 0 with a real pencil's conjugates
@@ -405,7 +410,7 @@ def _stability(pencil, sigmas, near, k, bases, tol, maxiter, cover, seed):  # no
     for j in np.flatnonzero(found.real >= -_ON_AXIS * np.abs(found)):
         found[j], errors[j] = _refine(pencil, found[j], np.inf, found[j])
     lam, residuals = np.concatenate([lam, found]), np.concatenate([residuals, errors])
-    for point in near if pencil.n > bases[0] + 1 else ():  # a small pencil's are all computed
+    for point in () if small else near:
         values, errors = _near(pencil, point)
         new = distinct([lam, values])[lam.size :] - lam.size
         lam = np.concatenate([lam, values[new]])
@@ -460,7 +465,7 @@ def _uncovered(axis, sigma, tol):
     if axis.failure:
         return f"the discs along the imaginary axis stopped: {axis.failure}"
     y, h = axis.heights()
-    resolution = tol * (y**2 + sigma**2) / (2 * sigma)
+    resolution = _resolution(1j * y, sigma, tol)
     short = np.flatnonzero(h < resolution)
     if short.size:
         j = short[np.argmax((resolution - h)[short])]

@@ -286,27 +286,19 @@ def test_other_files_named_mat_are_refused_naming_the_path(tmp_path, content):
         load_system(path)
 
 
-def test_matrix_market_headers_are_checked_before_reading(tmp_path, stokes):
+@pytest.mark.parametrize(
+    ("header", "match"),
+    [
+        ("coordinate real general\n2 2 1000000000\n1 1 1.0", "at least 4,000,000,000 bytes"),
+        ("coordinate real general\n1000000000 1000000000 1\n1 1 1.0", "than the 1,073,741,824"),
+        ("array real general\n1000000000 1000000000\n1.0", "truncated or its header is wrong"),
+        ("coordinate pattern general\n2 2 2\n1 1\n2 2", "pattern Matrix Market file: it has no"),
+    ],
+)
+def test_matrix_market_headers_are_checked_before_reading(tmp_path, stokes, header, match):
     folder = _save(tmp_path, "mtx", A=stokes["A"], B=stokes["B"], C=stokes["C"])
-    (folder / "A.mtx").write_text(
-        "%%MatrixMarket matrix coordinate real general\n2 2 1000000000\n1 1 1.0\n"
-    )
-    with pytest.raises(ValueError, match="at least 4,000,000,000 bytes of text, but has"):
-        load_system(folder)
-    (folder / "A.mtx").write_text(
-        "%%MatrixMarket matrix coordinate real general\n1000000000 1000000000 1\n1 1 1.0\n"
-    )
-    with pytest.raises(ValueError, match="bytes loaded, more than the 1,073,741,824 bytes"):
-        load_system(folder)
-    (folder / "A.mtx").write_text(
-        "%%MatrixMarket matrix array real general\n1000000000 1000000000\n1.0\n"
-    )
-    with pytest.raises(ValueError, match="truncated or its header is wrong"):
-        load_system(folder)
-    (folder / "A.mtx").write_text(
-        "%%MatrixMarket matrix coordinate pattern general\n2 2 2\n1 1\n2 2\n"
-    )
-    with pytest.raises(ValueError, match="pattern Matrix Market file: it has no values"):
+    (folder / "A.mtx").write_text(f"%%MatrixMarket matrix {header}\n")
+    with pytest.raises(ValueError, match=match):
         load_system(folder)
 
 
