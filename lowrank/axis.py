@@ -235,8 +235,12 @@ def cover_axis(
     The first disc is centred at ``0``, each next one ``step`` radii above the previous
     one; where the two leave part of the strip uncovered (the spectrum grows denser), a
     disc at the previous one's upper edge on the axis is put between, until a disc's
-    upper half reaches past ``band``.  A centre that is an eigenvalue (the shifted
-    matrix is singular) is moved by ``1e-6 max(w, 1)``.
+    upper half reaches past ``band``.  Once a disc reaches below half its centre, the
+    eigenvalues nearest it lie at about its distance from the origin: beyond it the
+    spectrum keeps away from the axis, and a disc at ``i band`` is tried, which then
+    has a radius of about ``band`` and covers what geometrically growing steps would
+    (the steps go on below it until a disc joins it).  A centre that is
+    an eigenvalue (the shifted matrix is singular) is moved by ``1e-6 max(w, 1)``.
 
     Parameters
     ----------
@@ -272,6 +276,7 @@ def cover_axis(
 
     discs: list[Disc] = []
     ahead = None  # the next disc a step ahead, until the discs below join it
+    far = None  # the disc at i band, once a disc reaches below half its centre
     try:
         discs.append(disc_at(0.0))
         while not covers_band(discs[-1]):
@@ -282,6 +287,11 @@ def cover_axis(
                     f"{band:.6g}: raise max_discs or the eigenvalues per disc, or lower the band"
                 )
                 return AxisCover(tuple(discs), float(band), failure)
+            if far is None and last.radius >= last.center / 2 > 0:
+                far = disc_at(float(band))
+            if far is not None and joined(last, far):
+                discs.append(far)
+                continue
             if ahead is None or ahead.center <= last.center:
                 ahead = disc_at(last.center + step * last.radius)
             if joined(last, ahead):

@@ -99,16 +99,19 @@ def test_large_scale_matches_ab13dd(n, m, p, descriptor):
 
 @pytest.mark.slow
 def test_hard_resonances_with_block_directions():
-    # 100 modes with damping ratios down to 1e-3: one direction per sample stops at a
-    # secondary peak here (a known limit of greedy methods: the result is a lower bound);
-    # two directions (the default) find the norm.
+    # 100 modes with damping ratios down to 1e-3: the greedy alone with one direction per
+    # sample stops at a secondary peak here (a known limit of greedy methods: the result is
+    # a lower bound); the least damped poles of the stability test as seeds, or two
+    # directions (the default), find the norm, and the level set certifies it.
     rng = np.random.default_rng(0)
     A, B, C, D, E = oscillators(rng, 200, 2, 2, damping=(-3, -1))
     gpeak, _ = ab13dd(A, B, C, D, E)
-    one = hinf_norm(sparse_system(A, B, C, D, E), rtol=1e-10, directions=1)
-    assert one.norm < 0.9 * gpeak
-    result = hinf_norm(sparse_system(A, B, C, D, E), rtol=1e-10)
-    assert abs(result.norm - gpeak) <= 1e-8 * gpeak
+    G = sparse_system(A, B, C, D, E)
+    greedy = hinf_norm(G, rtol=1e-10, directions=1, check_stability=False, certify=False)
+    assert greedy.norm < 0.9 * gpeak and not greedy.certified
+    for directions in (1, 2):
+        result = hinf_norm(G, rtol=1e-10, directions=directions)
+        assert abs(result.norm - gpeak) <= 1e-8 * gpeak and result.certified
 
 
 def random_saddle(rng, n, n_p, m, p):
