@@ -42,6 +42,8 @@ logger = logging.getLogger(__name__)
 #: Arnoldi restarts per basis size in `nearest_eigenvalues`: where the eigenvalues crowd
 #: at one distance from the centre, a larger basis converges sooner than many restarts.
 RESTARTS = 100
+#: Arnoldi bases tried in turn by `nearest_eigenvalues`, in eigenvalues asked for.
+BASES = (4, 8, 12)
 #: Operators up to this order get every eigenvalue, from as many solves (`nearest_eigenvalues`).
 DENSE_ORDER = 1000
 
@@ -197,7 +199,7 @@ def nearest_eigenvalues(
         return Disc(center, np.inf, 1j * center + 1 / theta)
     start = np.random.default_rng(seed).standard_normal(n).astype(operator.dtype)
     v0 = operator.matvec(start)  # in the operator's range (ker J for saddle points)
-    bases = dict.fromkeys(min(n - 1, max(b * k + 1, 10 * b)) for b in (2, 4, 8))
+    bases = dict.fromkeys(min(n - 1, max(b * k + 1, 10 * b)) for b in BASES)
     for ncv in bases:
         try:
             theta = spla.eigs(
