@@ -36,8 +36,8 @@ from skfem.helpers import dot, grad, mul
 from benchmarks._flow import add_level_argument
 from benchmarks._threads import add_threads_argument, limit_threads
 from fem.pcd import cylinder_pcd, pcd_matrices
+from lowrank.errors import KrylovConvergenceError
 from lowrank.linsolve import (
-    ConvergenceError,
     Krylov,
     Pardiso,
     ShiftedSolver,
@@ -364,8 +364,8 @@ def measure_krylov(
             try:
                 V = solver.solve(shift, x, tr)
                 row["converged"] = True
-            except ConvergenceError as err:
-                V = err.partial
+            except KrylovConvergenceError as err:
+                V = err.result
                 row["converged"] = False
                 row["residual_reached"] = err.residual
             row["seconds"] = time.perf_counter() - start

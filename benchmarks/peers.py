@@ -674,7 +674,8 @@ def _hinf_error(system, A_r, E_r, B_r, C_r):
     is a lower bound).
     """
     from lowrank import SparsePencil, UncertifiedError
-    from lowrank.hinf import HinfConvergenceError, hinf_norm
+    from lowrank.errors import HinfConvergenceError
+    from lowrank.hinf import hinf_norm
     from lowrank.transfer import DescriptorSystem
 
     E_r = None if E_r is None else sp.csr_matrix(E_r)

@@ -29,9 +29,10 @@ import numpy as np
 import numpy.typing as npt
 
 from ._checks import check_count, check_factor, check_tolerance
+from .errors import not_converged
 from .pencils import Pencil
 from .residuals import gram_norm
-from .results import LyapunovResult, not_converged
+from .results import LyapunovResult
 from .shifts import check_shifts, penzl_shifts, projection_shifts, solve_nearby
 from .stability import require_stable
 

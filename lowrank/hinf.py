@@ -33,16 +33,14 @@ import scipy.sparse.linalg as spla
 from ._checks import check_band, check_count, check_tolerance
 from ._typing import Array, Block
 from .eigs import rightmost_eigenvalues
-from .errors import WakecontrolError
+from .errors import HinfConvergenceError, UncertifiedError, UnstableSystemError
 from .levelset import LevelCrossings, level_crossings
-from .results import UncertifiedError, UnstableSystemError
 from .stability import StabilityResult, require_stable
 from .transfer import DenseSystem, DescriptorSystem, SystemSum, sample_frequencies
 
 __all__ = [
     "DenseHinfResult",
     "HinfResult",
-    "HinfConvergenceError",
     "UnstableSystemError",
     "dense_hinf_norm",
     "hinf_norm",
@@ -51,14 +49,6 @@ __all__ = [
 logger = logging.getLogger(__name__)
 
 _EPS = np.finfo(float).eps
-
-
-class HinfConvergenceError(WakecontrolError, RuntimeError):
-    """`hinf_norm` did not converge; ``.result`` holds the partial `HinfResult`."""
-
-    def __init__(self, message: str, result: HinfResult) -> None:
-        super().__init__(message)
-        self.result = result
 
 
 # ----------------------------------------------------------------------------------------

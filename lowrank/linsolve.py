@@ -43,15 +43,14 @@ import numpy.typing as npt
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from . import results
 from ._typing import Block, Shift, SparseMatrix
+from .errors import KrylovConvergenceError
 
 __all__ = [
     "DEFAULT_BACKEND",
     "Backend",
     "DirectBackend",
     "IterativeBackend",
-    "ConvergenceError",
     "DirectSolver",
     "Krylov",
     "KrylovSolver",
@@ -936,32 +935,6 @@ def _column_max(R, scale):
 # --------------------------------------------------------------------------------------
 
 
-class ConvergenceError(results.ConvergenceError):
-    """An iterative solve stopped above its tolerance.
-
-    The package's one ConvergenceError, with the iterate reached as its ``result``.
-
-    Attributes
-    ----------
-    partial : ndarray
-        The iterate reached (``result``).
-    residual : float
-        Its relative residual ``|b - K x|_2 / |b|_2`` (largest over the columns).
-    """
-
-    def __init__(self, message: str, partial: Block, residual: float) -> None:
-        super().__init__(message, partial)
-        self.residual = residual
-
-    def __reduce__(self) -> tuple[object, ...]:
-        return type(self), (self.args[0], self.result, self.residual)
-
-    @property
-    def partial(self) -> Block:
-        """The iterate reached."""
-        return self.result
-
-
 @dataclass(frozen=True, eq=False)
 class Krylov:
     r"""FGMRES with a block upper-triangular preconditioner for bordered saddle-point matrices.
@@ -1276,7 +1249,7 @@ class KrylovSolver:
 
         Raises
         ------
-        ConvergenceError
+        KrylovConvergenceError
             If a column does not reach ``rtol``; carries the iterate and its residual.
         """
         shift = complex(shift)
@@ -1295,7 +1268,7 @@ class KrylovSolver:
                 "krylov shift %s column %d: %d iterations, residual %.1e", shift, j, its, res
             )
             if not res <= opt.rtol:
-                raise ConvergenceError(
+                raise KrylovConvergenceError(
                     f"FGMRES reached relative residual {res:.1e} > rtol = {opt.rtol:.0e} "
                     f"after {its} iterations at shift {shift} (raise maxiter or use a direct "
                     "backend)",

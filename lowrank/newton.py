@@ -54,9 +54,10 @@ from ._checks import check_count, check_factor, check_tolerance
 from ._typing import Array
 from .adi import _lradi
 from .eigs import rightmost_eigenvalues
+from .errors import ConvergenceError, not_converged
 from .pencils import LowRankUpdate, Pencil
 from .radi import radi, riccati_factors
-from .results import ConvergenceError, RiccatiResult, not_converged
+from .results import RiccatiResult
 from .shifts import check_shifts, penzl_shifts, ritz_values
 
 __all__ = ["newton_adi", "bernoulli_feedback"]

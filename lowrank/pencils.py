@@ -32,9 +32,9 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 
 from ._typing import Array, Block, IntArray, Shift, SparseMatrix
+from .errors import KrylovConvergenceError
 from .linsolve import (
     Backend,
-    ConvergenceError,
     KrylovSolver,
     ShiftedSolver,
     get_backend,
@@ -456,7 +456,7 @@ class SaddlePointPencil(_MatrixPencil):
         probe = np.random.default_rng(0).standard_normal(n + self.n_p)
         try:
             self._projector.solve(0.0, probe)
-        except ConvergenceError:
+        except KrylovConvergenceError:
             raise
         except np.linalg.LinAlgError as err:
             raise ValueError(

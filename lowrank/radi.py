@@ -39,9 +39,10 @@ import numpy.typing as npt
 import scipy.linalg as sla
 
 from ._checks import check_beta, check_count, check_factor, check_tolerance
+from .errors import not_converged
 from .pencils import Pencil, digest, fingerprint
 from .residuals import gram_norm
-from .results import RiccatiResult, not_converged
+from .results import RiccatiResult
 from .shifts import check_shifts, gap_shift, hamiltonian_shift, projection_shifts, solve_nearby
 
 __all__ = ["radi", "radi_update", "check_beta", "riccati_fingerprint"]

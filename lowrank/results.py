@@ -1,29 +1,12 @@
-"""Result records of the matrix-equation solvers and the error raised when one stalls."""
+"""Result records of the matrix-equation solvers."""
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, TypeVar
-
-import numpy as np
 
 from ._typing import Array, ComplexArray
-from .errors import WakecontrolError
 
-if TYPE_CHECKING:  # stability imports this module
-    from .stability import StabilityResult
-
-_R = TypeVar("_R")
-
-__all__ = [
-    "LyapunovResult",
-    "RiccatiResult",
-    "ConvergenceError",
-    "ConvergenceWarning",
-    "UncertifiedError",
-    "UnstableSystemError",
-]
+__all__ = ["LyapunovResult", "RiccatiResult"]
 
 
 @dataclass(frozen=True)
@@ -135,62 +118,3 @@ class RiccatiResult:
     def rel_residual(self) -> float:
         """Last relative residual norm."""
         return float(self.residuals[-1]) if len(self.residuals) else 1.0
-
-
-class ConvergenceError(WakecontrolError, np.linalg.LinAlgError):
-    """A solver stopped before reaching its tolerance; ``result`` holds what it had."""
-
-    # the solver's result record, or the iterate of an iterative solve
-    result: Any
-
-    def __init__(self, message: str, result: Any) -> None:
-        super().__init__(message)
-        self.result = result
-
-    def __reduce__(self) -> tuple[object, ...]:
-        # picklable with its result, so that it reaches the parent of a worker process
-        # (the default pickles only the message, and unpickling then fails in the parent)
-        return type(self), (self.args[0], self.result)
-
-
-class UnstableSystemError(WakecontrolError, ValueError):
-    """A pencil or system has an eigenvalue on or right of the imaginary axis.
-
-    ``result`` holds the `lowrank.stability.StabilityResult` that found it (None for
-    the poles of a small dense system).
-    """
-
-    def __init__(self, message: str, result: StabilityResult | None = None) -> None:
-        super().__init__(message)
-        self.result = result
-
-    def __reduce__(self) -> tuple[object, ...]:
-        return type(self), (self.args[0], self.result)
-
-
-class UncertifiedError(WakecontrolError, RuntimeError):
-    """A certificate (stability, an H-inf norm) could not be established.
-
-    ``result`` holds the partial result, whose ``certified`` is False: what was computed
-    is right, but it does not decide.  The message says what to change; the function
-    that raised takes ``certify=False`` to return such a result instead.
-    """
-
-    def __init__(self, message: str, result: Any = None) -> None:
-        super().__init__(message)
-        self.result = result
-
-    def __reduce__(self) -> tuple[object, ...]:
-        return type(self), (self.args[0], self.result)
-
-
-class ConvergenceWarning(RuntimeWarning):
-    """Issued instead of ConvergenceError when the caller asks for ``warn=True``."""
-
-
-def not_converged(message: str, result: _R, warn: bool) -> _R:
-    """Raise ConvergenceError carrying ``result``, or warn and return it."""
-    if warn:
-        warnings.warn(message, ConvergenceWarning, stacklevel=3)
-        return result
-    raise ConvergenceError(message, result)

@@ -70,8 +70,8 @@ from ._checks import check_band, check_count, check_tolerance
 from ._typing import Array, ComplexArray
 from .axis import AxisCover, Disc, cover_axis, distinct, nearest_eigenvalues
 from .eigs import rightmost_eigenvalues, shift_invert_operator
+from .errors import UncertifiedError, UnstableSystemError
 from .pencils import Pencil, fingerprint
-from .results import UncertifiedError, UnstableSystemError
 
 __all__ = ["StabilityResult", "UncertifiedError", "require_stable", "stability"]
 

@@ -16,8 +16,9 @@ from lowrank import (
     balanced_truncation,
     lqg_balanced_truncation,
 )
-from lowrank.bt import _chooser, coprime_factor_error
+from lowrank.bt import _chooser
 from lowrank.hinf import dense_hinf_norm, hinf_norm
+from lowrank.lqgbt import coprime_factor_error
 from lowrank.transfer import DescriptorSystem
 
 EPS = np.finfo(float).eps

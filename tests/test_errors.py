@@ -11,13 +11,13 @@ import fem
 import lowrank
 from lowrank import WakecontrolError, errors
 
-# the builtin base each exception had before WakecontrolError, by import location
+# the builtin base each exception keeps beside WakecontrolError, by import location
 OLD_BASES = {
-    "lowrank.results.ConvergenceError": np.linalg.LinAlgError,
-    "lowrank.linsolve.ConvergenceError": np.linalg.LinAlgError,
-    "lowrank.results.UnstableSystemError": ValueError,
-    "lowrank.hinf.HinfConvergenceError": RuntimeError,
-    "lowrank.results.UncertifiedError": RuntimeError,
+    "lowrank.errors.ConvergenceError": np.linalg.LinAlgError,
+    "lowrank.errors.KrylovConvergenceError": np.linalg.LinAlgError,
+    "lowrank.errors.UnstableSystemError": ValueError,
+    "lowrank.errors.HinfConvergenceError": RuntimeError,
+    "lowrank.errors.UncertifiedError": RuntimeError,
     "fem.cache.CacheError": ValueError,
     "fem.steady.NewtonError": RuntimeError,
     "fem.timestepping.BlowUpError": FloatingPointError,
@@ -45,7 +45,8 @@ def _package_exceptions():
 def test_every_package_exception_is_a_wakecontrol_error():
     assert errors.WakecontrolError is WakecontrolError
     found = _package_exceptions()
-    assert set(found) == set(OLD_BASES) | {"lowrank.errors.WakecontrolError"}
+    private = {"lowrank.errors.WakecontrolError", "lowrank.errors._ResultError"}
+    assert set(found) == set(OLD_BASES) | private
     for name, cls in found.items():
         assert issubclass(cls, WakecontrolError), name
 
@@ -57,12 +58,14 @@ def test_each_keeps_its_builtin_base(name):
     assert issubclass(cls, OLD_BASES[name]) and issubclass(cls, WakecontrolError)
 
 
-def test_old_import_locations_and_catching():
+def test_import_locations_and_catching():
     from fem.cache import CacheError
-    from lowrank.results import ConvergenceError, UnstableSystemError
+    from lowrank.errors import ConvergenceError, UnstableSystemError
 
     assert lowrank.ConvergenceError is ConvergenceError
     assert lowrank.UnstableSystemError is UnstableSystemError
+    for name in errors.__all__:  # every lowrank error is importable from lowrank
+        assert getattr(lowrank, name) is getattr(errors, name)
     assert fem.NewtonError.__module__ == "fem.steady"
     with pytest.raises(ValueError, match="damaged"):
         raise CacheError("x.npz", "damaged")

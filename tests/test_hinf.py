@@ -360,7 +360,7 @@ def test_coprime_factor_difference_of_the_cylinder_wake_as_a_sum():
     # its samples (10 % of the norm) and stayed there (grid_points=32: 34 identical
     # iterations); on the stacked states of the terms it is a model of the difference.
     import fem
-    from lowrank.bt import coprime_factor_error, lqg_balanced_truncation
+    from lowrank.lqgbt import coprime_factor_error, lqg_balanced_truncation
     from lowrank.robust import coprime_factors
 
     model = fem.cylinder_wake(level=0)

@@ -6,10 +6,10 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 
 from benchmarks.models import clustered_modes
+from lowrank.errors import UncertifiedError
 from lowrank.hinf import dense_hinf_norm, hinf_norm
 from lowrank.levelset import hamiltonian_operator, level_crossings
 from lowrank.pencils import SaddlePointPencil, SparsePencil
-from lowrank.results import UncertifiedError
 from lowrank.transfer import DescriptorSystem, SystemSum
 
 

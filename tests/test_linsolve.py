@@ -6,9 +6,9 @@ import scipy.sparse as sp
 
 from benchmarks.models import mac_stokes
 from lowrank import factored_norm, radi, riccati_residual
+from lowrank.errors import KrylovConvergenceError
 from lowrank.linsolve import (
     DEFAULT_BACKEND,
-    ConvergenceError,
     DirectSolver,
     Krylov,
     Pardiso,
@@ -368,10 +368,10 @@ def test_krylov_pencil_and_not_converged(channel):
     np.testing.assert_allclose(V, reference.solve_shifted(-1 + 100j, X), atol=1e-8)
     K0, K1 = p.bordered()
     weak = Krylov(rtol=1e-12, maxiter=3, restart=3).solver(K0, K1, nv=p.A.shape[0])
-    with pytest.raises(ConvergenceError, match="residual") as info:
+    with pytest.raises(KrylovConvergenceError, match="residual") as info:
         weak.solve(-1 + 10j, np.ones(K0.shape[0]))
     assert info.value.residual > 1e-12
-    assert info.value.partial.shape[0] == p.A.shape[0] + p.J.shape[0]
+    assert info.value.result.shape[0] == p.A.shape[0] + p.J.shape[0]
 
 
 @pytest.mark.slow

@@ -398,7 +398,7 @@ def test_central_controller_drops_directions_its_pair_does_not_resolve():
 
 def test_controllers_are_verified_on_their_design_loop(plant, gamma_result, monkeypatch):
     import lowrank.robust as robust
-    from lowrank.results import UnstableSystemError
+    from lowrank.errors import UnstableSystemError
 
     A, B, C, pencil = plant
     pair = riccati_pair(pencil, B, C, gamma=1.2 * gamma_result.gamma)

@@ -9,9 +9,9 @@ import scipy.sparse as sp
 from test_pencils import assert_matches_dense, assert_solutions_match_dense
 
 from lowrank import Pencil, SecondOrderPencil, lradi
+from lowrank.errors import UnstableSystemError
 from lowrank.hinf import dense_hinf_norm, hinf_norm
 from lowrank.linsolve import available_backends
-from lowrank.results import UnstableSystemError
 from lowrank.stability import stability
 from lowrank.transfer import DescriptorSystem
 
