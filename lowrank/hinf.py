@@ -41,7 +41,6 @@ from .transfer import DenseSystem, DescriptorSystem, SystemSum, sample_frequenci
 __all__ = [
     "DenseHinfResult",
     "HinfResult",
-    "UnstableSystemError",
     "dense_hinf_norm",
     "hinf_norm",
 ]
