@@ -57,7 +57,7 @@ logger = logging.getLogger("benchmarks.hinf")
 
 def flow_linearizations(level, Re, steps=()):
     """Return ``{step: LinearSystem}`` about v_inf (key None) and Picard iterates."""
-    from fem.cylinder import FlowParameters, cylinder_wake
+    from fem import FlowParameters, cylinder_wake
     from fem.linearize import linearize
     from fem.steady import steady_states
 
@@ -72,7 +72,7 @@ def flow_linearizations(level, Re, steps=()):
 
 def steady_linearization(model, level, Re):
     """Return the `fem.LinearSystem` of ``--model`` (mesh ``level``) about v_inf at ``Re``."""
-    from fem.cylinder import FlowParameters
+    from fem import FlowParameters
 
     wake = wake_model(model, level, FlowParameters.from_reynolds(Re, reference="peak"))
     return wake.linearize(wake.steady_states().v_inf)

@@ -12,7 +12,8 @@ Typical use::
 interface (``steady_states``, ``linearize``, ``pencil``).
 """
 
-from .cylinder import CylinderWake, FlowParameters, cylinder_wake
+from .cylinder import CylinderWake, cylinder_wake
+from .discretization import FlowParameters, WakeDiscretization
 from .fenics import FenicsWake, fenics_wake
 from .linearize import LinearSystem, linearize
 from .mesh import DEFAULT_LEVEL, LEVELS, cache_dir, cylinder_mesh
@@ -23,6 +24,7 @@ from .steady import NewtonError, SteadyStates, steady_states
 __all__ = [
     "CylinderWake",
     "FlowParameters",
+    "WakeDiscretization",
     "cylinder_wake",
     "FenicsWake",
     "fenics_wake",

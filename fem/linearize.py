@@ -24,7 +24,7 @@ from lowrank._typing import Array, IntArray
 if TYPE_CHECKING:
     from lowrank.pencils import SaddlePointPencil
 
-    from .cylinder import CylinderWake
+    from .discretization import WakeDiscretization
 
 __all__ = ["LinearSystem", "linearize"]
 
@@ -85,12 +85,12 @@ class LinearSystem:
         return SaddlePointPencil(self.E, self.A, self.J, **options)
 
 
-def linearize(model: CylinderWake, v: npt.ArrayLike) -> LinearSystem:
+def linearize(model: WakeDiscretization, v: npt.ArrayLike) -> LinearSystem:
     """Return the :class:`LinearSystem` of ``model`` linearized about velocity ``v``.
 
     Parameters
     ----------
-    model : CylinderWake
+    model : WakeDiscretization
     v : (n_v,) ndarray
         Inner velocity unknowns (e.g. a steady state or a Picard iterate).
     """

@@ -14,7 +14,7 @@ import math
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from .cylinder import DIAMETER
+from .discretization import DIAMETER
 
 __all__ = ["periodic_quantities"]
 

@@ -26,8 +26,8 @@ from skfem import asm
 from . import forms
 from .mesh import CENTER, RADIUS
 
-if TYPE_CHECKING:  # cylinder imports this module
-    from .cylinder import CylinderWake
+if TYPE_CHECKING:
+    from .discretization import WakeDiscretization
 
 __all__ = ["Forces", "ForceFunctional", "forces"]
 
@@ -84,12 +84,12 @@ class ForceFunctional:
         return float(c_D), float(c_L), float(p[self.points[0]] - p[self.points[1]])
 
 
-def forces(model: CylinderWake, v: npt.ArrayLike, p: npt.ArrayLike) -> Forces:
+def forces(model: WakeDiscretization, v: npt.ArrayLike, p: npt.ArrayLike) -> Forces:
     """Return :class:`Forces` for the inner velocity ``v`` (n_v,) and pressure ``p`` (n_p,).
 
     Parameters
     ----------
-    model : CylinderWake
+    model : WakeDiscretization
     v : (n_v,) ndarray
     p : (n_p,) ndarray
     """

@@ -33,8 +33,8 @@ from lowrank.linsolve import DirectSolver
 from .cache import load, save
 from .mesh import _MESH_VERSION, cache_dir
 
-if TYPE_CHECKING:  # cylinder imports this module
-    from .cylinder import CylinderWake
+if TYPE_CHECKING:
+    from .discretization import WakeDiscretization
 
 __all__ = ["SteadyStates", "NewtonError", "steady_states", "stokes", "picard_step"]
 
@@ -114,7 +114,7 @@ class _SaddleSolver:
     """Solves ``S v - J^T p = f, J v = g`` for a sequence of ``S`` on one sparsity pattern.
 
     ``S = nu K + R / eps + N`` with the convection ``N`` on the fixed pattern of
-    :meth:`CylinderWake.convection`, so the bordered matrix keeps its pattern and MKL
+    :meth:`WakeDiscretization.convection`, so the bordered matrix keeps its pattern and MKL
     PARDISO (when installed) analyses it once and only refactors numerically in later
     Picard and Newton steps (about 4x cheaper than a new SuperLU factorization).
     The factorizations and the checked, refined solves are those of
@@ -207,7 +207,9 @@ def _lifted(model):
     return model.lifting[model.dirichlet]
 
 
-def stokes(model: CylinderWake, *, solver: _SaddleSolver | None = None) -> tuple[Array, Array]:
+def stokes(
+    model: WakeDiscretization, *, solver: _SaddleSolver | None = None
+) -> tuple[Array, Array]:
     """Return ``(v, p)`` of the Stokes problem (no convection)."""
     solver = _SaddleSolver(model) if solver is None else solver
     g = _lifted(model)
@@ -216,7 +218,7 @@ def stokes(model: CylinderWake, *, solver: _SaddleSolver | None = None) -> tuple
 
 
 def picard_step(
-    model: CylinderWake, v: Array, *, solver: _SaddleSolver | None = None
+    model: WakeDiscretization, v: Array, *, solver: _SaddleSolver | None = None
 ) -> tuple[Array, Array]:
     """Return ``(v_next, p)``: the Oseen problem with convecting velocity ``v``."""
     solver = _SaddleSolver(model) if solver is None else solver
@@ -226,7 +228,7 @@ def picard_step(
     return solver.solve(N, f, -(model.J_D @ g))
 
 
-def residual(model: CylinderWake, v: Array, p: Array) -> tuple[Array, Array]:
+def residual(model: WakeDiscretization, v: Array, p: Array) -> tuple[Array, Array]:
     """Return the residuals ``(F, J x)`` of the steady equations at ``(v, p)``."""
     g = _lifted(model)
     N, N_D = model.convection(v)
@@ -235,7 +237,7 @@ def residual(model: CylinderWake, v: Array, p: Array) -> tuple[Array, Array]:
 
 
 def newton(
-    model: CylinderWake,
+    model: WakeDiscretization,
     v: Array,
     p: Array,
     *,
@@ -307,7 +309,7 @@ def _cache_path(model, picard_steps, tol):
 
 
 def steady_states(
-    model: CylinderWake,
+    model: WakeDiscretization,
     *,
     picard_steps: int = 10,
     tol: float = 1e-12,
@@ -318,7 +320,7 @@ def steady_states(
 
     Parameters
     ----------
-    model : CylinderWake
+    model : WakeDiscretization
     picard_steps : int, optional
         Number L of Picard iterates kept (Newton starts from v_L).
     tol : float, optional

@@ -138,13 +138,14 @@ from lowrank.linsolve import DirectBackend, DirectSolver, get_backend
 
 from ._timekernels import ConvectionVector
 from .cache import CacheError, cache_dir, load, save
-from .cylinder import DIAMETER
+from .discretization import DIAMETER
 from .quantities import ForceFunctional
 
 if TYPE_CHECKING:
     from lowrank.robust import Controller
 
-    from .cylinder import CylinderWake, FlowParameters
+    from .cylinder import CylinderWake
+    from .discretization import FlowParameters
 
 __all__ = [
     "SCHEMES",

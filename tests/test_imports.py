@@ -1,7 +1,10 @@
-"""lowrank's import graph points one way: no module imports, even lazily, one importing it."""
+"""The import graphs of lowrank and fem point one way: no module imports, even lazily, one
+that imports it."""
 
 import ast
 import pathlib
+
+import pytest
 
 import lowrank
 
@@ -73,7 +76,11 @@ def test_the_checker_finds_a_cycle():
     assert _cycle({"p.a": {"p.b"}, "p.b": set(), "p": {"p.a"}}) is None
 
 
-def test_lowrank_imports_point_one_way():
-    graph = _graph("lowrank")
-    assert "lowrank.errors" in graph and not graph["lowrank.errors"]  # the bottom
-    assert _cycle(graph) is None, " -> ".join(_cycle(graph))
+def test_lowrank_errors_import_nothing_of_the_package():
+    assert not _graph("lowrank")["lowrank.errors"]
+
+
+@pytest.mark.parametrize("package", ["lowrank", "fem"])
+def test_imports_point_one_way(package):
+    cycle = _cycle(_graph(package))
+    assert cycle is None, " -> ".join(cycle)
