@@ -4,7 +4,7 @@ The control Riccati equation (``trans=True``, LQG, ``beta = 1``)
 
     A^T X E + E^T X A - E^T X B B^T X E + C^T C = 0
 
-of :func:`benchmarks.models.mac_stokes` (``n x n`` cells, nu = 1, m = p = 5), projected on
+of :func:`lowrank.gallery.mac_stokes` (``n x n`` cells, nu = 1, m = p = 5), projected on
 ``ker J``, is solved by RADI to ``--tol`` with every backend in ``--backend``.  Per
 backend the JSON record holds the RADI steps, the sparse factorizations (rejected ones
 included), the CPU seconds (``time.process_time``, pencil set-up and RADI), the relative
@@ -28,8 +28,8 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks._threads import add_threads_argument, limit_threads
-from benchmarks.models import mac_stokes
 from lowrank import ConvergenceError, SaddlePointPencil, radi, riccati_residual
+from lowrank.gallery import mac_stokes
 from lowrank.linsolve import available_backends
 
 

@@ -15,18 +15,18 @@ on
 - ``fdm``: a 2D convection-diffusion operator (central finite differences on the unit
   square, Dirichlet, n = n0^2, m = p = 2, stable) with our RADI and Newton-ADI,
   pyMOR's ``RADIRiccatiSolver`` and PyM.E.S.S.'s ``EquationGRiccati`` + ``lrnm``;
-- ``mac``: the MAC Stokes pencil (`benchmarks.models.mac_stokes`, index 2, stable, m = p
+- ``mac``: the MAC Stokes pencil (`lowrank.gallery.mac_stokes`, index 2, stable, m = p
   = 5) with our RADI on `lowrank.SaddlePointPencil`, PyM.E.S.S.'s
   ``EquationGRiccatiDAE2`` + ``lrnm`` and pyMOR's RADI on the unreduced saddle-point
   matrices ``([[A, J^T], [J, 0]], diag(E, 0))`` with ``C^T`` projected on ``ker J``
   beforehand (pyMOR has no index-2 equations; its shifted solves of the bordered matrix
   keep the velocities in ``ker J``, and only the constant term needs the projection);
-- ``chain``: the triple chain oscillator (`benchmarks.models.triple_chain`, Saak's
+- ``chain``: the triple chain oscillator (`lowrank.gallery.triple_chain`, Saak's
   damping alpha = beta = 0.01 with three dampers, one input, the all-ones position
   output) with our RADI on `lowrank.SecondOrderPencil`, pyMOR's RADI on the first-order
   form of its ``SecondOrderModel.to_lti()`` and PyM.E.S.S.'s ``EquationGRiccatiSO2``
   (the same first-order form) + ``lrnm``;
-- ``index1``: the power network (`benchmarks.models.power_network`, semi-explicit index
+- ``index1``: the power network (`lowrank.gallery.power_network`, semi-explicit index
   1) with our RADI on `lowrank.Index1Pencil`, PyM.E.S.S.'s ``EquationGRiccatiDAE1`` +
   ``lrnm`` and pyMOR's RADI on the unreduced block matrices ``([[A11, A12], [A21,
   A22]], diag(E11, 0))`` (the Kron-reduced ODE ``A11 - A12 A22^{-1} A21`` is dense);
@@ -71,7 +71,7 @@ import scipy.sparse as sp
 
 from benchmarks._flow import add_flow_arguments, flow_parameters
 from benchmarks._threads import add_threads_argument, limit_threads
-from benchmarks.models import fdm_convection_diffusion, mac_stokes, power_network, triple_chain
+from lowrank.gallery import fdm_convection_diffusion, mac_stokes, power_network, triple_chain
 
 RUNNER = Path(__file__).resolve().parent / "_peers" / "pymess_runner.py"
 PYMESS_REQUIREMENTS = ["pymess==1.0.*", "numpy==1.26.*", "scipy<1.12"]

@@ -5,8 +5,8 @@ saddle point, index 1, second order, low-rank update) and their linear solvers; 
 (`stability`, `rightmost_eigenvalues`); matrix equations (`lradi`, `radi`,
 `newton_adi`, shifts, residuals and their results); systems (`DescriptorSystem`,
 `SystemSum`, `hinf_norm`, matrix I/O); control (Riccati pairs, gamma, controllers,
-closed loops, balanced truncation).  The modules' import graph has no cycle
-(``tests/test_imports.py``).
+closed loops, balanced truncation).  Test problems from the literature are in
+`lowrank.gallery`.  The modules' import graph has no cycle (``tests/test_imports.py``).
 """
 
 from .adi import lradi

@@ -6,7 +6,6 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 from test_residuals import dense_care, dense_lyap, ode_problem, reduced, saddle_problem
 
-from benchmarks.models import mac_stokes, power_network
 from lowrank import (
     ConvergenceError,
     Index1Pencil,
@@ -17,6 +16,7 @@ from lowrank import (
     lqg_balanced_truncation,
 )
 from lowrank.bt import _chooser
+from lowrank.gallery import mac_stokes, power_network
 from lowrank.hinf import dense_hinf_norm, hinf_norm
 from lowrank.lqgbt import coprime_factor_error
 from lowrank.transfer import DescriptorSystem

@@ -76,7 +76,7 @@ def test_import_locations_and_catching():
 
 
 def _fdm(n0=6):
-    from benchmarks.models import fdm_convection_diffusion
+    from lowrank.gallery import fdm_convection_diffusion
 
     A, B, C = fdm_convection_diffusion(n0)
     return lowrank.SparsePencil(None, A), B, C

@@ -7,8 +7,8 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 from threadpoolctl import threadpool_limits
 
-from benchmarks.models import mac_stokes
 from lowrank.bt import balanced_truncation
+from lowrank.gallery import mac_stokes
 from lowrank.hinf import (
     ROUNDING_NOISE,
     HinfConvergenceError,

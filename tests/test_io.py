@@ -10,8 +10,8 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 from test_residuals import dense_care, lift, reduced, rel_err, saddle_problem
 
-from benchmarks.models import mac_stokes
 from lowrank import SaddlePointPencil, SparsePencil, load_system, radi, save_system
+from lowrank.gallery import mac_stokes
 from lowrank.io import System
 
 FORMATS = {"mat": "system.mat", "mtx": "system"}

@@ -5,8 +5,8 @@ import pytest
 import scipy.linalg as sla
 import scipy.sparse as sp
 
-from benchmarks.models import clustered_modes
 from lowrank.errors import UncertifiedError
+from lowrank.gallery import clustered_modes
 from lowrank.hinf import dense_hinf_norm, hinf_norm
 from lowrank.levelset import hamiltonian_operator, level_crossings
 from lowrank.pencils import SaddlePointPencil, SparsePencil
@@ -47,7 +47,7 @@ def test_the_operator_is_the_shift_and_invert_of_the_dense_hamiltonian_pencil():
 
 
 def test_level_crossings_of_a_saddle_point_system_match_dense_evaluations():
-    from benchmarks.models import mac_stokes
+    from lowrank.gallery import mac_stokes
 
     E, A, J, B, C = mac_stokes(8, m=2, p=3)
     pencil = SaddlePointPencil(sp.csr_matrix(E), sp.csr_matrix(A), sp.csr_matrix(J))

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from benchmarks.models import mac_stokes
 from lowrank import factored_norm, radi, riccati_residual
 from lowrank.errors import KrylovConvergenceError
+from lowrank.gallery import mac_stokes
 from lowrank.linsolve import (
     DEFAULT_BACKEND,
     DirectSolver,

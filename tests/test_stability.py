@@ -5,9 +5,9 @@ import pytest
 import scipy.linalg as sla
 import scipy.sparse as sp
 
-from benchmarks.models import clustered_modes, fdm_convection_diffusion, mac_stokes
 from lowrank import lradi
 from lowrank.errors import UncertifiedError, UnstableSystemError
+from lowrank.gallery import clustered_modes, fdm_convection_diffusion, mac_stokes
 from lowrank.hinf import dense_hinf_norm, hinf_norm
 from lowrank.pencils import SaddlePointPencil, SparsePencil
 from lowrank.robust import Controller, closed_loop_eigenvalues, closed_loop_stability

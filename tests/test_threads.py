@@ -76,7 +76,7 @@ import numpy as np
 
 import fem
 import lowrank
-from benchmarks.models import mac_stokes
+from lowrank.gallery import mac_stokes
 from fem import timestepping
 from lowrank.eigs import rightmost_eigenvalues
 from lowrank.hinf import dense_hinf_norm, hinf_norm

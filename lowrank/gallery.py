@@ -1,4 +1,6 @@
-r"""Models with a known discretization from the literature, for solver tests.
+r"""Test problems with a known discretization from the literature (as ``pyamg.gallery``).
+
+The tests, the docs and the benchmarks use them; each returns sparse matrices.
 
 :func:`mac_stokes` is the marker-and-cell (MAC) scheme of Harlow and Welch, "Numerical
 calculation of time-dependent viscous incompressible flow of fluid with free surface",

@@ -1,4 +1,4 @@
-"""The generators of benchmarks.models against their definitions."""
+"""The generators of lowrank.gallery against their definitions."""
 
 import hashlib
 
@@ -9,8 +9,8 @@ import scipy.sparse as sp
 from test_pencils import assert_matches_dense, assert_solutions_match_dense
 
 from benchmarks import peers
-from benchmarks.models import fdm_convection_diffusion, mac_stokes, power_network, triple_chain
 from lowrank import Index1Pencil, SecondOrderPencil, radi
+from lowrank.gallery import fdm_convection_diffusion, mac_stokes, power_network, triple_chain
 
 
 def _kernel_basis(J):
@@ -134,8 +134,8 @@ def test_bad_input(kwargs, match):
         mac_stokes(5, wind=(1.0, 0.0))
 
 
-# sha256 of (indptr, indices as int64, data, B, C) of the matrices the generator gave
-# while it lived in benchmarks.peers, before the move
+# sha256 of (indptr, indices as int64, data, B, C): the matrices benchmarks/recorded/peers.json
+# rests on, which benchmarks.peers takes from the gallery
 FDM_DIGESTS = {
     3: "84df13bd015d75f4b27bf1c9a741cbd2345b40aabca2059686bdf5a1478b2c9c",
     7: "45d18024eb96a776c54f6d9b9aab587daa81d5884465a0b815fb718845ca2475",
@@ -143,7 +143,7 @@ FDM_DIGESTS = {
 
 
 @pytest.mark.parametrize("n0", sorted(FDM_DIGESTS))
-def test_fdm_matrices_unchanged_by_the_move(n0):
+def test_fdm_matrices_are_those_recorded(n0):
     assert peers.fdm_convection_diffusion is fdm_convection_diffusion
     A, B, C = fdm_convection_diffusion(n0)
     assert A.shape == (n0 * n0, n0 * n0) and B.shape == (n0 * n0, 2) and C.shape == (2, n0 * n0)
