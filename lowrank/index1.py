@@ -39,7 +39,6 @@ a system whose ``D`` is not zero: use inputs with ``B2 = 0`` or outputs with ``C
 from __future__ import annotations
 
 from functools import cached_property
-from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
@@ -56,9 +55,7 @@ from .pencils import (
     _square_size,
     digest,
 )
-
-if TYPE_CHECKING:
-    from .transfer import DescriptorSystem
+from .transfer import DescriptorSystem
 
 __all__ = ["Index1Pencil"]
 
@@ -263,7 +260,5 @@ class Index1Pencil(_CachedSolves):
             On this pencil, with ``B_hat``, ``C_hat`` and ``D = -C2 A22^{-1} B2``: the
             transfer function of the full index-1 system.
         """
-        from .transfer import DescriptorSystem  # numba kernels load on first use
-
         B_hat, C_hat, D, _ = self._reduced(B, C)
         return DescriptorSystem(self, B_hat, C_hat, D)
