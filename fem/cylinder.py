@@ -88,6 +88,18 @@ def cylinder_wake(
     Returns
     -------
     CylinderWake
+
+    Examples
+    --------
+    The coarsest mesh, its steady states and the linearization about Newton's state:
+
+    >>> import fem
+    >>> model = fem.cylinder_wake(level=0)
+    >>> model.n_v, model.n_p
+    (4966, 704)
+    >>> system = model.linearize(model.steady_states().v_inf)
+    >>> system.B.shape, system.C.shape
+    ((4966, 2), (6, 4966))
     """
     params = FlowParameters() if params is None else params
     if not isinstance(params, FlowParameters):

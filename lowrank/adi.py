@@ -139,6 +139,18 @@ def lradi(
         If the pencil has an eigenvalue on or right of the imaginary axis.
     ConvergenceError
         Carrying the partial result, unless ``warn``.
+
+    Examples
+    --------
+    The controllability Gramian of a convection-diffusion operator (n = 400):
+
+    >>> from lowrank import SparsePencil, lradi, lyapunov_residual
+    >>> from lowrank.gallery import fdm_convection_diffusion
+    >>> A, B, C = fdm_convection_diffusion(20)
+    >>> pencil = SparsePencil(None, A)
+    >>> result = lradi(pencil, B, tol=1e-10)
+    >>> result.converged, bool(lyapunov_residual(pencil, result.Z, B) < 1e-10)
+    (True, True)
     """
     tol = check_tolerance(tol, "tol")
     maxiter = check_count(maxiter, "maxiter")

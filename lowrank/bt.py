@@ -244,6 +244,21 @@ def balanced_truncation(
     relative size ``gramian_tol``, perturb the Hankel singular values and the reduced
     model by about as much relative to ``sigma_1``, so tolerances ``tol`` near
     ``gramian_tol * sigma_1`` are not meaningful.
+
+    Examples
+    --------
+    Order 4, with its a-priori bound and the error it bounds:
+
+    >>> import scipy.sparse as sp
+    >>> from lowrank import DescriptorSystem, SparsePencil, balanced_truncation, hinf_norm
+    >>> from lowrank.gallery import fdm_convection_diffusion
+    >>> A, B, C = fdm_convection_diffusion(20)
+    >>> pencil = SparsePencil(None, A)
+    >>> reduced = balanced_truncation(pencil, B, C, order=4)
+    >>> G_r = DescriptorSystem(SparsePencil(None, sp.csr_matrix(reduced.A)), reduced.B, reduced.C)
+    >>> error = hinf_norm(DescriptorSystem(pencil, B, C) - G_r).norm
+    >>> reduced.order, bool(error <= reduced.bound)
+    (4, True)
     """
     order, tol = _check_order_or_tol(order, tol)
     gramian_tol = check_tolerance(gramian_tol, "gramian_tol")

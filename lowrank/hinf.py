@@ -259,6 +259,14 @@ def dense_hinf_norm(
         If a pole lies on or right of the imaginary axis (``require_stable``).
     ValueError
         For mismatched shapes, a singular ``E`` or ``rtol`` outside ``(0, 1)``.
+
+    Examples
+    --------
+    >>> from lowrank import dense_hinf_norm
+    >>> from lowrank.gallery import fdm_convection_diffusion
+    >>> A, B, C = fdm_convection_diffusion(20)
+    >>> round(dense_hinf_norm(A.toarray(), B, C).norm, 6)
+    0.571284
     """
     rtol = check_tolerance(rtol, "rtol")
     system = A if isinstance(A, DenseSystem) else DenseSystem(A, B, C, D, E)
@@ -1146,6 +1154,15 @@ def hinf_norm(
         If converged but not certified (``certify``; carries ``.result``).
     ValueError
         For bad options.
+
+    Examples
+    --------
+    >>> from lowrank import DescriptorSystem, SparsePencil, hinf_norm
+    >>> from lowrank.gallery import fdm_convection_diffusion
+    >>> A, B, C = fdm_convection_diffusion(20)
+    >>> result = hinf_norm(DescriptorSystem(SparsePencil(None, A), B, C))
+    >>> round(result.norm, 6), result.certified
+    (0.571284, True)
     """
     t0 = time.perf_counter()
     rtol = check_tolerance(rtol, "rtol")

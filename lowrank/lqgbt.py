@@ -141,6 +141,15 @@ def lqg_balanced_truncation(
     residuals perturb the characteristic values and the reduced model by about
     ``riccati_tol * sigma_1``.  Both normalized factorizations have H-inf norm 1, so the
     error is at most 2 whatever the order: a bound of 2 or more says nothing.
+
+    Examples
+    --------
+    >>> from lowrank import SparsePencil, lqg_balanced_truncation
+    >>> from lowrank.gallery import fdm_convection_diffusion
+    >>> A, B, C = fdm_convection_diffusion(20)
+    >>> result = lqg_balanced_truncation(SparsePencil(None, A), B, C, order=4)
+    >>> result.A.shape, bool(result.bound < 0.01)
+    ((4, 4), True)
     """
     order, tol = _check_order_or_tol(order, tol)
     riccati_tol = check_tolerance(riccati_tol, "riccati_tol")

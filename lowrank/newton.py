@@ -638,6 +638,16 @@ def newton_adi(
         integer.
     ConvergenceError
         Carrying the partial result, unless ``warn``.
+
+    Examples
+    --------
+    >>> from lowrank import SparsePencil, newton_adi, riccati_residual
+    >>> from lowrank.gallery import fdm_convection_diffusion
+    >>> A, B, C = fdm_convection_diffusion(20)
+    >>> pencil = SparsePencil(None, A)
+    >>> result = newton_adi(pencil, B, C, tol=1e-10)
+    >>> result.converged, bool(riccati_residual(pencil, result.Z, B, C) < 1e-10)
+    (True, True)
     """
     start = time.perf_counter()
     F, G, beta, equation = riccati_factors(pencil, B, C, beta, trans)

@@ -192,6 +192,20 @@ def radi(
     s)``, so the second step is a small linear combination of ``Re V, Im V`` and the
     pair's update is stored as a real factor ``[Re V, Im V] T^{1/2}`` (the real
     arithmetic of BBKS 2018, Sec. 4.3, written through that identity).
+
+    Examples
+    --------
+    The LQG control equation of the MAC Stokes pencil (index 2, 112 velocities):
+
+    >>> from lowrank import SaddlePointPencil, radi, riccati_residual
+    >>> from lowrank.gallery import mac_stokes
+    >>> E, A, J, B, C = mac_stokes(8)
+    >>> pencil = SaddlePointPencil(E, A, J)
+    >>> result = radi(pencil, B, C, tol=1e-10)
+    >>> result.converged, result.Z.shape[0]
+    (True, 112)
+    >>> bool(riccati_residual(pencil, result.Z, B, C) < 1e-10)
+    True
     """
     start = time.perf_counter()
     F, G, beta, equation = riccati_factors(pencil, B, C, beta, trans)

@@ -265,6 +265,18 @@ def riccati_pair(
     ValueError
         For a ``gamma`` that is neither ``+inf`` nor a finite number above 1, a tolerance
         outside (0, 1), or a ``resume`` of another ``gamma``.
+
+    Examples
+    --------
+    The LQG pair (``gamma = inf``) of the MAC Stokes pencil:
+
+    >>> import numpy as np
+    >>> from lowrank import SaddlePointPencil, riccati_pair
+    >>> from lowrank.gallery import mac_stokes
+    >>> E, A, J, B, C = mac_stokes(8)
+    >>> pair = riccati_pair(SaddlePointPencil(E, A, J), B, C)
+    >>> pair.gamma, pair.control.converged, pair.filter.converged
+    (inf, True, True)
     """
     beta = _beta(gamma)
     tol = check_tolerance(tol, "tol")

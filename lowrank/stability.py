@@ -296,6 +296,18 @@ def stability(
     matrices costs nothing: the coprime factors are tested when they are built and
     again by `hinf_norm`, a closed loop by `central_controller` and again by
     `robustness_margin`.
+
+    Examples
+    --------
+    A stable convection-diffusion operator: certified, with every eigenvalue of the
+    band left of ``bound`` (the rightmost, -111.25).
+
+    >>> from lowrank import SparsePencil, stability
+    >>> from lowrank.gallery import fdm_convection_diffusion
+    >>> A, B, C = fdm_convection_diffusion(20)
+    >>> result = stability(SparsePencil(None, A))
+    >>> result.stable, result.certified, round(result.bound, 2)
+    (True, True, -111.25)
     """
     sigmas = tuple(np.atleast_1d(sigma).tolist())
     if not sigmas or not all(
