@@ -239,15 +239,21 @@ def cover_axis(
     disc at the previous one's upper edge on the axis is put between, until a disc's
     upper half reaches past ``band``.  Once a disc reaches below half its centre, the
     eigenvalues nearest it lie at about its distance from the origin: beyond it the
-    spectrum keeps away from the axis, and a disc at ``i band`` is tried, which then
-    has a radius of about ``band`` and covers what geometrically growing steps would
-    (the steps go on below it until a disc joins it).  A centre that is
-    an eigenvalue (the shifted matrix is singular) is moved by ``1e-6 max(w, 1)``.
+    spectrum keeps away from the axis, and the disc of the one eigenvalue nearest
+    ``i band`` is tried, which then has a radius of about ``band`` and covers what
+    geometrically growing steps would (the steps go on below it until a disc joins it,
+    or to the band's end if Arnoldi does not converge there).  One eigenvalue, because
+    seen from far away the spectrum crowds at one distance, where Arnoldi separates
+    the nearest eigenvalue but not the next ones (a 2D convection-diffusion operator
+    with eigenvalues from -111 to -1e5: one in 0.4 s, two not in 100 restarts).  A
+    centre that is an eigenvalue (the shifted matrix is singular) is moved by ``1e-6
+    max(w, 1)``.
 
     Parameters
     ----------
     nearest : callable
-        ``nearest(w)`` returns the `Disc` at ``i w`` (`nearest_eigenvalues`).
+        ``nearest(w)`` returns the `Disc` at ``i w`` (`nearest_eigenvalues`), and
+        ``nearest(w, k)`` that of the ``k`` eigenvalues nearest ``i w``.
     band : float
         ``>= 0``.
     height : callable, optional
@@ -263,11 +269,18 @@ def cover_axis(
     AxisCover
     """
 
-    def disc_at(w):
+    def disc_at(w, *k):
         try:
-            return nearest(w)
+            return nearest(w, *k)
         except np.linalg.LinAlgError:
-            return nearest(w + 1e-6 * max(w, 1.0))
+            return nearest(w + 1e-6 * max(w, 1.0), *k)
+
+    def band_disc():
+        """The disc of the one eigenvalue nearest ``i band`` (None if Arnoldi fails)."""
+        try:
+            return disc_at(float(band), 1)
+        except np.linalg.LinAlgError:
+            return None
 
     def joined(left, right):
         y, h = _heights((left, right), left.center, right.center)
@@ -279,6 +292,7 @@ def cover_axis(
     discs: list[Disc] = []
     ahead = None  # the next disc a step ahead, until the discs below join it
     far = None  # the disc at i band, once a disc reaches below half its centre
+    tried_far = False
     try:
         discs.append(disc_at(0.0))
         while not covers_band(discs[-1]):
@@ -289,8 +303,8 @@ def cover_axis(
                     f"{band:.6g}: raise max_discs or the eigenvalues per disc, or lower the band"
                 )
                 return AxisCover(tuple(discs), float(band), failure)
-            if far is None and last.radius >= last.center / 2 > 0:
-                far = disc_at(float(band))
+            if not tried_far and last.radius >= last.center / 2 > 0:
+                far, tried_far = band_disc(), True
             if far is not None and joined(last, far):
                 discs.append(far)
                 continue

@@ -408,8 +408,8 @@ def _stability(pencil, sigmas, near, k, bases, tol, maxiter, cover, seed):  # no
         axis = AxisCover((Disc(0.0, np.inf, np.zeros(0, complex)),), band, "")
     else:
         axis = cover_axis(
-            lambda w: nearest_eigenvalues(
-                shift_invert_operator(pencil, 1j * w if w else 0.0), w, disc_size, seed=seed
+            lambda w, k=disc_size: nearest_eigenvalues(
+                shift_invert_operator(pencil, 1j * w if w else 0.0), w, k, seed=seed
             ),
             band,
             height=lambda y: 2 * _resolution(1j * y, sigma, tol),
