@@ -699,23 +699,38 @@ def _bt_rows(name, make_pencil, B, C, *, order, gramian_tol, pymor_model, maxite
     projection); the H-inf errors are computed afterwards, by the same code for every
     reduced model.
     """
-    from lowrank import balanced_truncation
-    from lowrank.transfer import DescriptorSystem
+    from lowrank import DescriptorSystem, UncertifiedError, balanced_truncation
 
     system = DescriptorSystem(make_pencil(), B, C)
     rows, reduced = [], []
     for check, label in ((True, ""), (False, " (check_stability=False)")):
         print(f"bt {name}: wakecontrol balanced_truncation{label} ...", flush=True)
         start, cpu = time.perf_counter(), time.process_time()
-        ours = balanced_truncation(
-            make_pencil(),
-            B,
-            C,
-            order=order,
-            gramian_tol=gramian_tol,
-            check_stability=check,
-            maxiter=maxiter,
-        )
+        try:
+            ours = balanced_truncation(
+                make_pencil(),
+                B,
+                C,
+                order=order,
+                gramian_tol=gramian_tol,
+                check_stability=check,
+                maxiter=maxiter,
+            )
+        except UncertifiedError as err:  # a row of its own, not the end of the run
+            seconds = time.perf_counter() - start
+            print(f"  not certified after {seconds:.0f} s: {err}", flush=True)
+            rows.append(
+                {
+                    "solver": "wakecontrol balanced_truncation" + label,
+                    "ok": False,
+                    "status": f"stability not certified after {seconds:.0f} s",
+                    "message": str(err),
+                    "seconds": seconds,
+                    "cpu_seconds": time.process_time() - cpu,
+                }
+            )
+            reduced.append(None)
+            continue
         rows.append(
             {
                 "solver": "wakecontrol balanced_truncation" + label,
@@ -750,8 +765,9 @@ def _bt_rows(name, make_pencil, B, C, *, order, gramian_tol, pymor_model, maxite
         rows.append(row)
         reduced.append((A_r, E_r, B_r, C_r))
     for row, matrices in zip(rows, reduced, strict=True):
-        row["hinf_error"], row["hinf_converged"] = _hinf_error(system, *matrices)
-        _print_row(row)
+        if matrices is not None:
+            row["hinf_error"], row["hinf_converged"] = _hinf_error(system, *matrices)
+            _print_row(row)
     return rows
 
 
