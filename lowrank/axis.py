@@ -55,16 +55,27 @@ class Disc:
     Attributes
     ----------
     center : float
-        ``w``: the disc's centre is ``i w``.
+        ``w``: the disc's centre is ``offset + i w``.
     radius : float
-        Every eigenvalue with ``|lambda - i w| < radius`` is in ``eigenvalues`` (``inf``
-        when ``eigenvalues`` is the whole finite spectrum).
+        Every eigenvalue with ``|lambda - offset - i w| < radius`` is in ``eigenvalues``
+        (``inf`` when ``eigenvalues`` is the whole finite spectrum).
     eigenvalues : (k,) complex ndarray
+    offset : float
+        The centre's real part: 0 on the axis, positive for `cover_axis`'s far disc.
     """
 
     center: float
     radius: float
     eigenvalues: ComplexArray
+    offset: float = 0.0
+
+    def half_width(self, y: Array) -> Array:
+        """The disc holds ``[-h, h] x i y`` for these ``h(y)`` (negative where it holds none).
+
+        ``sqrt(radius^2 - (y - center)^2) - offset``: concave in ``y`` where positive.
+        """
+        gap = self.radius**2 - (np.asarray(y, dtype=float) - self.center) ** 2
+        return np.where(gap > 0, np.sqrt(np.maximum(gap, 0.0)), -np.inf) - self.offset
 
 
 @dataclass(frozen=True)
@@ -74,15 +85,21 @@ class AxisCover:
     Attributes
     ----------
     discs : tuple of Disc
-        Ascending centres.
+        Ascending centres, on the axis.
     band : float
     failure : str
         Why the discs stopped short of the band (empty if they cover it).
+    far : Disc or None
+        A disc centred right of the axis that holds the strip on ``far_from <= w <=
+        band`` (`cover_axis`); the axis discs cover it below ``far_from``.
+    far_from : float
     """
 
     discs: tuple[Disc, ...]
     band: float
     failure: str
+    far: Disc | None = None
+    far_from: float = np.inf
 
     @property
     def complete(self) -> bool:
@@ -92,21 +109,31 @@ class AxisCover:
     @property
     def eigenvalues(self) -> ComplexArray:
         """(e,) complex ndarray: every eigenvalue of the discs, each once."""
-        found = [d.eigenvalues for d in self.discs]
+        found = [d.eigenvalues for d in (*self.discs, *[self.far] * (self.far is not None))]
         return np.concatenate(found or [np.zeros(0, complex)])[distinct(found)]
+
+    @property
+    def count(self) -> int:
+        """The number of discs, the far one included."""
+        return len(self.discs) + (self.far is not None)
 
     def heights(self) -> tuple[Array, Array]:
         """Frequencies ``y`` of the band where the covered strip is narrowest, and its widths.
 
         The discs hold every eigenvalue with ``|Re lambda| < h(y)`` at ``Im lambda =
-        y``: `_heights` on ``[0, band]``.
+        y``: `_heights` of the axis discs on ``[0, band]``, or on ``[0, far_from]`` and
+        the far disc's above.
 
         Returns
         -------
         y : (q,) ndarray
         h : (q,) ndarray
         """
-        return _heights(self.discs, 0.0, self.band)
+        if self.far is None:
+            return _heights(self.discs, 0.0, self.band)
+        y, h = _heights(self.discs, 0.0, self.far_from)
+        ends = np.array([self.far_from, self.band])  # the far disc's h is concave
+        return np.append(y, ends), np.append(h, self.far.half_width(ends))
 
     def half_width(self) -> float:
         """``delta``: the discs hold every eigenvalue with ``|Re lambda| < delta`` in the band."""
@@ -167,17 +194,25 @@ def _heights(discs, lo, hi):
 
 
 def nearest_eigenvalues(
-    operator: spla.LinearOperator, center: float, k: int, *, tol: float = 1e-6, seed: int = 0
+    operator: spla.LinearOperator,
+    center: float,
+    k: int,
+    *,
+    offset: float = 0.0,
+    tol: float = 1e-6,
+    seed: int = 0,
 ) -> Disc:
-    """The `Disc` of the ``k`` eigenvalues nearest ``i center``.
+    """The `Disc` of the ``k`` eigenvalues nearest ``offset + i center``.
 
     Parameters
     ----------
     operator : LinearOperator, (n, n)
-        ``x -> (A - i center E)^{-1} E x`` (on the pencil's hidden manifold), e.g.
+        ``x -> (A - (offset + i center) E)^{-1} E x`` (on the pencil's hidden manifold), e.g.
         `lowrank.eigs.shift_invert_operator`.
     center : float
     k : int
+    offset : float, optional
+        The centre's real part.
     tol : float, optional
         ARPACK's relative tolerance; the radius is shrunk by ``100 tol``.
     seed : int, optional
@@ -196,7 +231,7 @@ def nearest_eigenvalues(
     if n <= max(DENSE_ORDER, 2 * k + 2):  # every eigenvalue, from n solves
         theta = np.linalg.eigvals(operator @ np.eye(n, dtype=operator.dtype))
         theta = theta[np.abs(theta) > 1e-12 * max(np.abs(theta).max(), 1e-300)]
-        return Disc(center, np.inf, 1j * center + 1 / theta)
+        return Disc(center, np.inf, offset + 1j * center + 1 / theta, offset)
     start = np.random.default_rng(seed).standard_normal(n).astype(operator.dtype)
     v0 = operator.matvec(start)  # in the operator's range (ker J for saddle points)
     bases = dict.fromkeys(min(n - 1, max(b * k + 1, 10 * b)) for b in BASES)
@@ -221,39 +256,47 @@ def nearest_eigenvalues(
             f"bases of {', '.join(map(str, bases))})"
         )
     radius = (1 - 100 * tol) / np.abs(theta).min()
-    return Disc(center, float(radius), 1j * center + 1 / theta)
+    return Disc(center, float(radius), offset + 1j * center + 1 / theta, offset)
 
 
 def cover_axis(
-    nearest: Callable[[float], Disc],
+    nearest: Callable[..., Disc],
     band: float,
     *,
     height: Callable[[Array], Array] = lambda y: 0 * y,
     step: float = 1.8,
     max_discs: int = 200,
+    far_offset: float = 1.0,
 ) -> AxisCover:
     """Discs covering the strip ``|Re lambda| <= height(w)``, ``0 <= w <= band``.
 
     The first disc is centred at ``0``, each next one ``step`` radii above the previous
     one; where the two leave part of the strip uncovered (the spectrum grows denser), a
     disc at the previous one's upper edge on the axis is put between, until a disc's
-    upper half reaches past ``band``.  Once a disc reaches below half its centre, the
-    eigenvalues nearest it lie at about its distance from the origin: beyond it the
-    spectrum keeps away from the axis, and the disc of the one eigenvalue nearest
-    ``i band`` is tried, which then has a radius of about ``band`` and covers what
-    geometrically growing steps would (the steps go on below it until a disc joins it,
-    or to the band's end if Arnoldi does not converge there).  One eigenvalue, because
-    seen from far away the spectrum crowds at one distance, where Arnoldi separates
-    the nearest eigenvalue but not the next ones (a 2D convection-diffusion operator
-    with eigenvalues from -111 to -1e5: one in 0.4 s, two not in 100 restarts).  A
-    centre that is an eigenvalue (the shifted matrix is singular) is moved by ``1e-6
-    max(w, 1)``.
+    upper half reaches past ``band``.
+
+    Once a disc reaches below half its centre, the eigenvalues nearest it lie at about
+    its distance from the origin: beyond it the spectrum keeps away from the axis, and a
+    far disc is tried, centred at ``band (far_offset + i)`` through the one eigenvalue
+    nearest that point.  Its radius of about ``1.4 band`` (``far_offset = 1``) holds the strip on
+    ``[far_from, band]`` (`Disc.half_width` above ``height``: ``far_from`` by bisection,
+    the difference being concave), and the steps go on until the axis discs reach
+    ``far_from``.  Right of the axis, because seen from a point of the axis far away
+    the spectrum crowds at one distance, where Arnoldi converges slowly or not at all
+    (a 2D convection-diffusion operator with eigenvalues from -111 to -1e5: at ``i
+    1e5`` two eigenvalues not in 100 restarts, one in 1.3 s; at ``1e5 (1 + i)`` one in
+    0.4 s); one eigenvalue, because the radius barely depends on more.  A spectrum
+    symmetric about the axis (a Hamiltonian pencil's) has as many eigenvalues right of
+    the axis as left of it: there the far disc is centred on the axis (``far_offset =
+    0``).  If Arnoldi
+    fails there, the steps go on to the band's end.  A centre that is an eigenvalue
+    (the shifted matrix is singular) is moved by ``1e-6 max(w, 1)``.
 
     Parameters
     ----------
     nearest : callable
         ``nearest(w)`` returns the `Disc` at ``i w`` (`nearest_eigenvalues`), and
-        ``nearest(w, k)`` that of the ``k`` eigenvalues nearest ``i w``.
+        ``nearest(w, k, offset)`` that of the ``k`` eigenvalues nearest ``offset + i w``.
     band : float
         ``>= 0``.
     height : callable, optional
@@ -263,35 +306,54 @@ def cover_axis(
         In ``[1, 2)``: the next centre in radii of the last disc.
     max_discs : int, optional
         Discs before the cover stops (``failure`` says so).
+    far_offset : float, optional
+        ``>= 0``: the far disc's centre's real part, in units of ``band``.
 
     Returns
     -------
     AxisCover
     """
 
-    def disc_at(w, *k):
+    def disc_at(w, *args):
         try:
-            return nearest(w, *k)
+            return nearest(w, *args)
         except np.linalg.LinAlgError:
-            return nearest(w + 1e-6 * max(w, 1.0), *k)
+            return nearest(w + 1e-6 * max(w, 1.0), *args)
 
-    def band_disc():
-        """The disc of the one eigenvalue nearest ``i band`` (None if Arnoldi fails)."""
+    def far_disc():
+        """``(disc, far_from)`` right of the axis, or None (Arnoldi fails, or too small)."""
         try:
-            return disc_at(float(band), 1)
+            disc = disc_at(float(band), 1, far_offset * band)
         except np.linalg.LinAlgError:
             return None
+
+        def holds(y):
+            return bool(disc.half_width(y) > max(float(height(np.array([y]))[0]), 0.0))
+
+        if not holds(band):
+            return None
+        lo, hi = max(0.0, disc.center - disc.radius), float(band)
+        if holds(lo):
+            return disc, lo
+        for _ in range(60):  # holds(hi), not holds(lo): the interval where it holds starts between
+            mid = (lo + hi) / 2
+            lo, hi = (lo, mid) if holds(mid) else (mid, hi)
+        return disc, hi
 
     def joined(left, right):
         y, h = _heights((left, right), left.center, right.center)
         return bool(np.all(h > height(y)))
+
+    def reaches(disc, top):
+        y, h = _heights((disc,), disc.center, top)
+        return top <= disc.center or bool(np.all(h > height(y)))
 
     def covers_band(disc):
         return disc.radius == np.inf or disc.center + disc.radius / 2 >= band
 
     discs: list[Disc] = []
     ahead = None  # the next disc a step ahead, until the discs below join it
-    far = None  # the disc at i band, once a disc reaches below half its centre
+    far = None  # (disc, far_from), once a disc reaches below half its centre
     tried_far = False
     try:
         discs.append(disc_at(0.0))
@@ -304,10 +366,9 @@ def cover_axis(
                 )
                 return AxisCover(tuple(discs), float(band), failure)
             if not tried_far and last.radius >= last.center / 2 > 0:
-                far, tried_far = band_disc(), True
-            if far is not None and joined(last, far):
-                discs.append(far)
-                continue
+                far, tried_far = far_disc(), True
+            if far is not None and reaches(last, far[1]):
+                return AxisCover(tuple(discs), float(band), "", *far)
             if ahead is None or ahead.center <= last.center:
                 ahead = disc_at(last.center + step * last.radius)
             if joined(last, ahead):

@@ -47,8 +47,12 @@ __all__ = ["LevelCrossings", "hamiltonian_operator", "level_crossings"]
 ON_AXIS = 1e-4
 
 
-def hamiltonian_operator(G: SystemSum, gamma: float, omega: float) -> spla.LinearOperator:
-    """``z -> (K_A - i omega K_E)^{-1} K_E z`` of the Hamiltonian pencil (module docstring).
+def hamiltonian_operator(
+    G: SystemSum, gamma: float, omega: float, offset: float = 0.0
+) -> spla.LinearOperator:
+    """``z -> (K_A - s K_E)^{-1} K_E z``, ``s = offset + i omega``, of the Hamiltonian pencil.
+
+    See the module docstring.
 
     Parameters
     ----------
@@ -57,14 +61,18 @@ def hamiltonian_operator(G: SystemSum, gamma: float, omega: float) -> spla.Linea
     gamma : float
         The level, above ``sigma_max(D)``.
     omega : float
-        The shift ``i omega``; it must not be an eigenvalue of a term's pencil.
+    offset : float, optional
+        ``s`` and ``-s`` must not be eigenvalues of a term's pencil.  On the axis
+        (``offset = 0``) the solves at ``-s`` are those at ``s`` transposed and
+        conjugated: one factorization per term; off it, two.
 
     Returns
     -------
     LinearOperator, (2 N, 2 N) complex
         ``N`` the sum of the terms' orders.
     """
-    shift = -1j * omega if omega else 0.0  # solve_shifted(shift) solves A - i omega E
+    s = offset + 1j * omega if omega else complex(offset)
+    shift = -s if s else 0.0  # solve_shifted(shift) solves A - s E
     pencils = [term.pencil for _, term in G.terms]
     cuts = np.cumsum([P.n for P in pencils])[:-1]
     N = sum(P.n for P in pencils)
@@ -75,19 +83,22 @@ def hamiltonian_operator(G: SystemSum, gamma: float, omega: float) -> spla.Linea
         return np.concatenate([operation(P, x) for P, x in blocks])
 
     def resolvent(X):
-        """``(i omega E - A)^{-1} X``."""
+        """``(s E - A)^{-1} X``."""
         return blockwise(lambda P, x: -P.solve_shifted(shift, x), X)
 
     def adjoint_resolvent(X):
-        """``(-i omega E - A)^{-T} X``: the transposed solve at ``i omega``, conjugated."""
-        return blockwise(lambda P, x: -np.conj(P.solve_shifted(shift, np.conj(x), True)), X)
+        """``(-s E - A)^{-T} X``: on the axis the transposed solve at ``s``, conjugated."""
+        if offset == 0:
+            return blockwise(lambda P, x: -np.conj(P.solve_shifted(shift, np.conj(x), True)), X)
+        return blockwise(lambda P, x: -P.solve_shifted(s, x, True), X)
 
     B = np.concatenate([term.B for _, term in G.terms])  # (N, m)
     C = np.concatenate([sign * term.C for sign, term in G.terms], axis=1)  # (p, N)
     P, Q = resolvent(B), adjoint_resolvent(C.T)  # (N, m), (N, p)
-    G0 = G.D + C @ P
+    G0 = G.D + C @ P  # G(s)
+    G1 = G.D.T + B.T @ Q  # G(-s)^T, which is G(s)^H on the axis
     p, m = G0.shape
-    K = sla.lu_factor(np.block([[gamma * np.eye(p), G0], [G0.conj().T, gamma * np.eye(m)]]))
+    K = sla.lu_factor(np.block([[gamma * np.eye(p), G0], [G1, gamma * np.eye(m)]]))
 
     def matvec(z):
         x, w = np.split(np.asarray(z, dtype=complex).reshape(-1), 2)
@@ -158,10 +169,11 @@ def level_crossings(
         band (given that it is at ``w = 0``).
     """
 
-    def nearest(w, k=disc_size, tol=tol):
-        return nearest_eigenvalues(hamiltonian_operator(G, gamma, w), w, k, tol=tol, seed=seed)
+    def nearest(w, k=disc_size, offset=0.0, tol=tol):
+        operator = hamiltonian_operator(G, gamma, w, offset)
+        return nearest_eigenvalues(operator, w, k, offset=offset, tol=tol, seed=seed)
 
-    cover = cover_axis(nearest, band, max_discs=max_discs)
+    cover = cover_axis(nearest, band, max_discs=max_discs, far_offset=0.0)
     lam = cover.eigenvalues
     # a crossing is found with its mirror -conj(lambda) and from both sides of a disc
     frequencies = _once(np.abs(lam[np.abs(lam.real) <= ON_AXIS * np.abs(lam)].imag), 1e-6)

@@ -408,8 +408,12 @@ def _stability(pencil, sigmas, near, k, bases, tol, maxiter, cover, seed):  # no
         axis = AxisCover((Disc(0.0, np.inf, np.zeros(0, complex)),), band, "")
     else:
         axis = cover_axis(
-            lambda w, k=disc_size: nearest_eigenvalues(
-                shift_invert_operator(pencil, 1j * w if w else 0.0), w, k, seed=seed
+            lambda w, k=disc_size, offset=0.0: nearest_eigenvalues(
+                shift_invert_operator(pencil, offset + 1j * w if w else offset),
+                w,
+                k,
+                offset=offset,
+                seed=seed,
             ),
             band,
             height=lambda y: 2 * _resolution(1j * y, sigma, tol),
@@ -444,7 +448,7 @@ def _stability(pencil, sigmas, near, k, bases, tol, maxiter, cover, seed):  # no
         bound=float(bound),
         band=band,
         half_width=axis.half_width() if axis.complete else 0.0,
-        discs=len(axis.discs),
+        discs=axis.count,
         failure=failure if unstable.size == 0 else "",
         sigma=sigma,
         tol=tol,

@@ -31,13 +31,15 @@ def test_the_operator_is_the_shift_and_invert_of_the_dense_hamiltonian_pencil():
     V = np.block([[C, np.zeros((p, n))], [np.zeros((m, n)), B.T / 2]])
     KA = sla.block_diag(A, A.T) - U @ np.linalg.solve(Gamma, V)
     KE = sla.block_diag(E, -E.T)
-    # the sum's realization stacks both terms: compare through the eigenvalues
-    T = hamiltonian_operator(G, gamma, w)
-    theta = np.linalg.eigvals(T @ np.eye(T.shape[0], dtype=complex))
-    found = 1j * w + 1 / theta[np.abs(theta) > 1e-12]
+    # the sum's realization stacks both terms: compare through the eigenvalues, on the
+    # axis and at a point right of it (the far disc's)
     dense = sla.eigvals(KA, KE)
-    for z in dense:  # the dense pencil's eigenvalues are among the stacked ones
-        assert np.abs(found - z).min() <= 1e-7 * abs(z)
+    for offset in (0.0, 700.0):
+        T = hamiltonian_operator(G, gamma, w, offset)
+        theta = np.linalg.eigvals(T @ np.eye(T.shape[0], dtype=complex))
+        found = offset + 1j * w + 1 / theta[np.abs(theta) > 1e-12]
+        for z in dense:  # the dense pencil's eigenvalues are among the stacked ones
+            assert np.abs(found - z).min() <= 1e-7 * abs(z)
     # on the axis, a singular value of G equals gamma
     on_axis = found[np.abs(found.real) <= 1e-9 * np.abs(found)]
     assert on_axis.size
