@@ -121,8 +121,8 @@ class AxisCover:
         """Frequencies ``y`` of the band where the covered strip is narrowest, and its widths.
 
         The discs hold every eigenvalue with ``|Re lambda| < h(y)`` at ``Im lambda =
-        y``: `_heights` of the axis discs on ``[0, band]``, or on ``[0, far_from]`` and
-        the far disc's above.
+        y``: `_heights` of the axis discs on ``[0, band]``, or below a split of at least
+        ``far_from`` and the far disc's above it.
 
         Returns
         -------
@@ -131,9 +131,17 @@ class AxisCover:
         """
         if self.far is None:
             return _heights(self.discs, 0.0, self.band)
-        y, h = _heights(self.discs, 0.0, self.far_from)
-        ends = np.array([self.far_from, self.band])  # the far disc's h is concave
-        return np.append(y, ends), np.append(h, self.far.half_width(ends))
+        # the axis discs below a split, the far disc above it (its h is concave: least at
+        # the ends); any split in [far_from, the axis discs' top] holds, the best is kept
+        top = min(max(d.center + d.radius for d in self.discs), self.band)
+        best = None
+        for split in np.linspace(self.far_from, max(top, self.far_from), 17):
+            y, h = _heights(self.discs, 0.0, split)
+            ends = np.array([split, self.band])
+            y, h = np.append(y, ends), np.append(h, self.far.half_width(ends))
+            if best is None or h.min() > best[1].min():
+                best = y, h
+        return best
 
     def half_width(self) -> float:
         """``delta``: the discs hold every eigenvalue with ``|Re lambda| < delta`` in the band."""
