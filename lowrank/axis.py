@@ -117,12 +117,13 @@ class AxisCover:
         """The number of discs, the far one included."""
         return len(self.discs) + (self.far is not None)
 
-    def heights(self) -> tuple[Array, Array]:
+    def heights(self, extra: tuple[float, ...] = ()) -> tuple[Array, Array]:
         """Frequencies ``y`` of the band where the covered strip is narrowest, and its widths.
 
         The discs hold every eigenvalue with ``|Re lambda| < h(y)`` at ``Im lambda =
         y``: `_heights` of the axis discs on ``[0, band]``, or below a split of at least
-        ``far_from`` and the far disc's above it.
+        ``far_from`` and the far disc's above it.  ``extra`` frequencies in the band are
+        included.
 
         Returns
         -------
@@ -130,14 +131,14 @@ class AxisCover:
         h : (q,) ndarray
         """
         if self.far is None:
-            return _heights(self.discs, 0.0, self.band)
+            return _heights(self.discs, 0.0, self.band, extra)
         # the axis discs below a split, the far disc above it (its h is concave: least at
         # the ends); any split in [far_from, the axis discs' top] holds, the best is kept
         top = min(max(d.center + d.radius for d in self.discs), self.band)
         best = None
         for split in np.linspace(self.far_from, max(top, self.far_from), 17):
-            y, h = _heights(self.discs, 0.0, split)
-            ends = np.array([split, self.band])
+            y, h = _heights(self.discs, 0.0, split, extra)
+            ends = np.array([split, self.band, *[e for e in extra if split < e <= self.band]])
             y, h = np.append(y, ends), np.append(h, self.far.half_width(ends))
             if best is None or h.min() > best[1].min():
                 best = y, h
@@ -173,7 +174,7 @@ def distinct(groups: list[ComplexArray], rtol: float = 1e-8):
     return np.array(kept, dtype=int)
 
 
-def _heights(discs, lo, hi):
+def _heights(discs, lo, hi, extra=()):
     """Where on ``[lo, hi]`` the strip the discs cover is narrowest, and its half-widths.
 
     The discs hold every eigenvalue with ``|Re lambda| < h(y)`` at ``Im lambda = y``,
@@ -190,7 +191,7 @@ def _heights(discs, lo, hi):
     c = np.array([d.center for d in discs])
     r = np.array([d.radius for d in discs])
     finite = np.isfinite(r)
-    points = [lo, hi, *(c + r)[finite], *(c - r)[finite]]
+    points = [lo, hi, *(c + r)[finite], *(c - r)[finite], *[e for e in extra if lo <= e <= hi]]
     for i in np.flatnonzero(finite):
         for j in np.flatnonzero(finite & (c > c[i]) & (c - c[i] < r + r[i])):
             points.append((r[i] ** 2 - r[j] ** 2 + c[j] ** 2 - c[i] ** 2) / (2 * (c[j] - c[i])))
@@ -275,6 +276,7 @@ def cover_axis(
     step: float = 1.8,
     max_discs: int = 200,
     far_offset: float = 1.0,
+    kinks: tuple[float, ...] = (),
 ) -> AxisCover:
     """Discs covering the strip ``|Re lambda| <= height(w)``, ``0 <= w <= band``.
 
@@ -316,6 +318,8 @@ def cover_axis(
         Discs before the cover stops (``failure`` says so).
     far_offset : float, optional
         ``>= 0``: the far disc's centre's real part, in units of ``band``.
+    kinks : tuple of float, optional
+        Frequencies between which ``height`` is convex (it need not be across them).
 
     Returns
     -------
@@ -340,20 +344,28 @@ def cover_axis(
 
         if not holds(band):
             return None
-        lo, hi = max(0.0, disc.center - disc.radius), float(band)
-        if holds(lo):
-            return disc, lo
-        for _ in range(60):  # holds(hi), not holds(lo): the interval where it holds starts between
-            mid = (lo + hi) / 2
-            lo, hi = (lo, mid) if holds(mid) else (mid, hi)
-        return disc, hi
+        low = max(0.0, disc.center - disc.radius)
+        edges = [low, *sorted(y for y in kinks if low < y < band), float(band)]
+        far_from = float(band)
+        for lo, hi in reversed(list(zip(edges[:-1], edges[1:], strict=True))):
+            if not holds(hi):  # where it holds, from the top: one interval in each piece
+                break
+            if holds(lo):
+                far_from = lo
+                continue
+            for _ in range(60):  # holds(hi), not holds(lo): it starts between
+                mid = (lo + hi) / 2
+                lo, hi = (lo, mid) if holds(mid) else (mid, hi)
+            far_from = hi
+            break
+        return disc, far_from
 
     def joined(left, right):
-        y, h = _heights((left, right), left.center, right.center)
+        y, h = _heights((left, right), left.center, right.center, kinks)
         return bool(np.all(h > height(y)))
 
     def reaches(disc, top):
-        y, h = _heights((disc,), disc.center, top)
+        y, h = _heights((disc,), disc.center, top, kinks)
         return top <= disc.center or bool(np.all(h > height(y)))
 
     def covers_band(disc):

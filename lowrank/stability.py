@@ -120,6 +120,10 @@ class StabilityResult:
         Why the result is not certified (empty if it is).
     sigma : float
         The Cayley pole of the converged run.
+    far_sigma : float
+        A second Cayley pole, ``band``, where that of ``sigma`` is too coarse at the
+        band's end for the discs (``nan`` if none): every eigenvalue right of the
+        smaller of both resolutions is seen.
     tol : float
     solves : int
         Shifted solves (matrix-vector products with ``T``) of the Cayley run.
@@ -139,6 +143,7 @@ class StabilityResult:
     discs: int
     failure: str
     sigma: float
+    far_sigma: float
     tol: float
     solves: int
     factorizations: int
@@ -155,12 +160,19 @@ class StabilityResult:
 
     def resolution(self, lam: complex) -> float:
         """Smallest ``Re lambda`` at eigenvalue ``lam`` that the Cayley test is sure to see."""
-        return float(_resolution(complex(lam), self.sigma, self.tol))
+        poles = (self.sigma,) if np.isnan(self.far_sigma) else (self.sigma, self.far_sigma)
+        return float(_resolution(complex(lam), poles, self.tol))
 
 
-def _resolution(lam, sigma, tol):
-    """The Cayley test's resolution ``tol |lam - sigma|^2 / (2 sigma)`` (vectorized)."""
-    return tol * np.abs(lam - sigma) ** 2 / (2 * sigma)
+#: A second Cayley pole at the band's end is taken where twice the first one's
+#: resolution there exceeds this fraction of the band (`cover_axis`'s far disc holds a
+#: strip of about 0.41 band at the band's end).
+_FAR_RESOLUTION = 0.3
+
+
+def _resolution(lam, poles, tol):
+    """The Cayley tests' resolution: least over the poles of ``tol |lam - s|^2 / (2 s)``."""
+    return np.min([tol * np.abs(lam - sigma) ** 2 / (2 * sigma) for sigma in poles], axis=0)
 
 
 def _cayley_operator(pencil, sigma, counter):
@@ -391,10 +403,8 @@ def _dominant(pencil, sigmas, k, bases, tol, maxiter, seed, counter):
     )
 
 
-def _stability(pencil, sigmas, near, k, bases, tol, maxiter, cover, seed):  # noqa: D103 (stability)
-    start = time.perf_counter()
-    factorizations0 = pencil.factorizations
-    counter = [0]
+def _cayley(pencil, sigmas, k, bases, tol, maxiter, seed, counter):
+    """``(sigma, lam, residuals)``: a Cayley run's eigenvalues, what may be unstable refined."""
     sigma, mu, V = _dominant(pencil, sigmas, k, bases, tol, maxiter, seed, counter)
     lam, residuals = _rayleigh(pencil, V)
     # Refine what may be unstable: a quotient right of the axis, or a Ritz value clearly
@@ -402,8 +412,31 @@ def _stability(pencil, sigmas, near, k, bases, tol, maxiter, cover, seed):  # no
     for j in np.flatnonzero((lam.real >= -_ON_AXIS * np.abs(lam)) | (np.abs(mu) > 1 + tol)):
         guess = lam[j] if lam[j].real >= 0 else sigma * (mu[j] + 1) / (mu[j] - 1)
         lam[j], residuals[j] = _refine(pencil, lam[j], residuals[j], guess)
+    return sigma, lam, residuals
+
+
+def _stability(pencil, sigmas, near, k, bases, tol, maxiter, cover, seed):  # noqa: D103 (stability)
+    start = time.perf_counter()
+    factorizations0 = pencil.factorizations
+    counter = [0]
+    sigma, lam, residuals = _cayley(pencil, sigmas, k, bases, tol, maxiter, seed, counter)
     band, disc_size, max_discs = cover
     small = pencil.n <= bases[0] + 1  # every eigenvalue is known
+    poles, far_sigma = (sigma,), np.nan
+    if not small and band > 0 and 2 * _resolution(1j * band, poles, tol) > _FAR_RESOLUTION * band:
+        try:  # a pole the far disc can keep up with (a stiff spectrum converged at a small sigma)
+            far_sigma, far, errors = _cayley(
+                pencil, (band,), k, bases, tol, maxiter, seed, counter
+            )
+        except np.linalg.LinAlgError:  # the discs will say what is not covered
+            logger.info("stability: Arnoldi did not converge at the far pole %g", band)
+        else:
+            poles = (sigma, far_sigma)
+            new = distinct([lam, far])[lam.size :] - lam.size
+            lam, residuals = (
+                np.concatenate([lam, far[new]]),
+                np.concatenate([residuals, errors[new]]),
+            )
     if small:
         axis = AxisCover((Disc(0.0, np.inf, np.zeros(0, complex)),), band, "")
     else:
@@ -416,7 +449,8 @@ def _stability(pencil, sigmas, near, k, bases, tol, maxiter, cover, seed):  # no
                 seed=seed,
             ),
             band,
-            height=lambda y: 2 * _resolution(1j * y, sigma, tol),
+            height=lambda y: 2 * _resolution(1j * y, poles, tol),
+            kinks=_kinks(poles),
             max_discs=max_discs,
         )
     found = axis.eigenvalues  # those of Im >= 0 with a real pencil's conjugates
@@ -434,7 +468,7 @@ def _stability(pencil, sigmas, near, k, bases, tol, maxiter, cover, seed):  # no
     order = np.argsort(-lam.real, kind="stable")
     lam, residuals = lam[order], residuals[order]
     unstable = lam[lam.real >= -_ON_AXIS * np.abs(lam)]
-    failure = _uncovered(axis, sigma, tol)
+    failure = _uncovered(axis, poles, tol)
     bound = np.nan
     if not failure:
         in_band = lam[np.abs(lam.imag) <= band]
@@ -451,6 +485,7 @@ def _stability(pencil, sigmas, near, k, bases, tol, maxiter, cover, seed):  # no
         discs=axis.count,
         failure=failure if unstable.size == 0 else "",
         sigma=sigma,
+        far_sigma=float(far_sigma),
         tol=tol,
         solves=counter[0],
         factorizations=pencil.factorizations - factorizations0,
@@ -471,17 +506,23 @@ def _stability(pencil, sigmas, near, k, bases, tol, maxiter, cover, seed):  # no
     return result
 
 
-def _uncovered(axis, sigma, tol):
+def _kinks(poles):
+    """Where the least of the poles' resolutions (each convex in ``y``) changes pole."""
+    return (float(np.sqrt(poles[0] * poles[1])),) if len(poles) > 1 else ()
+
+
+def _uncovered(axis, poles, tol):
     """Why the discs and the Cayley test leave part of the band unseen ('' if they do not).
 
     The discs must reach the band's end and, at every frequency ``y`` of it, be higher
-    than the Cayley test's resolution ``tol (y^2 + sigma^2) / (2 sigma)`` at ``i y``:
-    a convex function of ``y``, so it suffices at the frequencies of `AxisCover.heights`.
+    than the Cayley tests' resolution at ``i y``: of each pole a convex function of ``y``,
+    the least of two poles' the first's below ``y = sqrt(sigma_1 sigma_2)`` and the
+    second's above, so it suffices at the frequencies of `AxisCover.heights` and there.
     """
     if axis.failure:
         return f"the discs along the imaginary axis stopped: {axis.failure}"
-    y, h = axis.heights()
-    resolution = _resolution(1j * y, sigma, tol)
+    y, h = axis.heights(extra=_kinks(poles))
+    resolution = _resolution(1j * y, poles, tol)
     short = np.flatnonzero(h < resolution)
     if short.size:
         j = short[np.argmax((resolution - h)[short])]

@@ -213,3 +213,18 @@ def test_a_kept_result_is_returned_unless_fresh():
     again = stability(pencil, fresh=True)
     assert again is not first and again.solves == first.solves
     assert stability(pencil) is again
+
+
+def test_a_coarse_cayley_pole_gets_a_second_one_at_the_band_end():
+    # at sigma = 10 the Cayley test cannot see an eigenvalue with Re lambda below 5e4 at
+    # |Im lambda| = 1e5, more than any disc there holds: a second pole at the band's end
+    # makes the strip the discs must hold narrow enough
+    A, B, C = fdm_convection_diffusion(40)
+    result = stability(SparsePencil(None, A), sigma=10.0, fresh=True)
+    assert result.stable and result.certified and result.far_sigma == result.band == 1e5
+    # each frequency gets the finer of both poles' resolutions
+    assert result.resolution(1e5j) <= 10 + 1e-9 and result.resolution(1j) < 1e-3
+    dense = np.linalg.eigvals(A.toarray())
+    assert result.bound == pytest.approx(dense.real.max(), rel=1e-6)
+    fine = stability(SparsePencil(None, A), sigma=100.0, fresh=True)
+    assert np.isnan(fine.far_sigma)  # resolution 5e3 at the band's end: the far disc holds it
