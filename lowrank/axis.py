@@ -90,8 +90,9 @@ class AxisCover:
     failure : str
         Why the discs stopped short of the band (empty if they cover it).
     far : Disc or None
-        A disc centred right of the axis that holds the strip on ``far_from <= w <=
-        band`` (`cover_axis`); the axis discs cover it below ``far_from``.
+        The far disc of `cover_axis` (centred right of the axis, or on it for spectra
+        symmetric about it), which holds the strip on ``far_from <= w <= band``; the
+        axis discs hold it below ``far_from``.
     far_from : float
     """
 
@@ -109,7 +110,8 @@ class AxisCover:
     @property
     def eigenvalues(self) -> ComplexArray:
         """(e,) complex ndarray: every eigenvalue of the discs, each once."""
-        found = [d.eigenvalues for d in (*self.discs, *[self.far] * (self.far is not None))]
+        discs = self.discs if self.far is None else (*self.discs, self.far)
+        found = [d.eigenvalues for d in discs]
         return np.concatenate(found or [np.zeros(0, complex)])[distinct(found)]
 
     @property
