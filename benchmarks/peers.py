@@ -671,7 +671,7 @@ def _hinf_error(system, A_r, E_r, B_r, C_r):
     """``||G - G_r||_Hinf`` of a reduced model by `lowrank.hinf.hinf_norm` (`HINF_RTOL`).
 
     Returns the norm and whether hinf_norm converged and certified it (if not, the norm
-    is a lower bound).
+    is a lower bound, or nan if a term's stability could not be certified).
     """
     from lowrank import SparsePencil, UncertifiedError
     from lowrank.errors import HinfConvergenceError
@@ -685,7 +685,8 @@ def _hinf_error(system, A_r, E_r, B_r, C_r):
         return float(result.norm), result.converged  # not at the terms' rounding level
     except (HinfConvergenceError, UncertifiedError) as err:
         print(f"  hinf_norm: {err}")
-        return float(err.result.norm), False
+        # a partial norm (a lower bound), or nan where the stability test could not certify
+        return float(getattr(err.result, "norm", np.nan)), False
 
 
 def _bt_rows(name, make_pencil, B, C, *, order, gramian_tol, pymor_model, maxiter):
