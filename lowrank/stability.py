@@ -160,8 +160,12 @@ class StabilityResult:
 
     def resolution(self, lam: complex) -> float:
         """Smallest ``Re lambda`` at eigenvalue ``lam`` that the Cayley test is sure to see."""
-        poles = (self.sigma,) if np.isnan(self.far_sigma) else (self.sigma, self.far_sigma)
-        return float(_resolution(complex(lam), poles, self.tol))
+        return float(_resolution(complex(lam), self.poles, self.tol))
+
+    @property
+    def poles(self) -> tuple[float, ...]:
+        """The Cayley poles whose runs the result rests on: ``sigma`` (and ``far_sigma``)."""
+        return (self.sigma,) if np.isnan(self.far_sigma) else (self.sigma, self.far_sigma)
 
 
 #: A second Cayley pole at the band's end is taken where twice the first one's
@@ -432,11 +436,7 @@ def _stability(pencil, sigmas, near, k, bases, tol, maxiter, cover, seed):  # no
             logger.info("stability: Arnoldi did not converge at the far pole %g", band)
         else:
             poles = (sigma, far_sigma)
-            new = distinct([lam, far])[lam.size :] - lam.size
-            lam, residuals = (
-                np.concatenate([lam, far[new]]),
-                np.concatenate([residuals, errors[new]]),
-            )
+            lam, residuals = _joined(lam, residuals, far, errors)
     if small:
         axis = AxisCover((Disc(0.0, np.inf, np.zeros(0, complex)),), band, "")
     else:
@@ -455,16 +455,13 @@ def _stability(pencil, sigmas, near, k, bases, tol, maxiter, cover, seed):  # no
         )
     found = axis.eigenvalues  # those of Im >= 0 with a real pencil's conjugates
     found = np.concatenate([found, found.conj()])[distinct([found, found.conj()])]
-    found = found[distinct([lam, found])[lam.size :] - lam.size]  # those Cayley missed
+    found = found[_new(lam, found)]  # those Cayley missed
     errors = np.full(found.size, np.nan)
     for j in np.flatnonzero(found.real >= -_ON_AXIS * np.abs(found)):
         found[j], errors[j] = _refine(pencil, found[j], np.inf, found[j])
     lam, residuals = np.concatenate([lam, found]), np.concatenate([residuals, errors])
     for point in () if small else near:
-        values, errors = _near(pencil, point)
-        new = distinct([lam, values])[lam.size :] - lam.size
-        lam = np.concatenate([lam, values[new]])
-        residuals = np.concatenate([residuals, errors[new]])
+        lam, residuals = _joined(lam, residuals, *_near(pencil, point))
     order = np.argsort(-lam.real, kind="stable")
     lam, residuals = lam[order], residuals[order]
     unstable = lam[lam.real >= -_ON_AXIS * np.abs(lam)]
@@ -504,6 +501,17 @@ def _stability(pencil, sigmas, near, k, bases, tol, maxiter, cover, seed):  # no
         result.seconds,
     )
     return result
+
+
+def _new(known, values):
+    """Indices of the ``values`` that are not among the ``known`` eigenvalues."""
+    return distinct([known, values])[known.size :] - known.size
+
+
+def _joined(lam, residuals, values, errors):
+    """``lam`` and ``residuals`` with the new ``values`` and their ``errors`` appended."""
+    new = _new(lam, values)
+    return np.concatenate([lam, values[new]]), np.concatenate([residuals, errors[new]])
 
 
 def _kinks(poles):
